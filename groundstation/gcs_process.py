@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation.event_log import EventLog
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from groundstation.mission import Mission
 from groundstation.mission_end import MissionJudge
@@ -26,6 +27,10 @@ from slungload import wire
 from slungload.wire import mavlink
 
 START_AHEAD_S = 2.0  # with a running clock, way-point 0 is this far ahead of "now"
+PROGRESS_EVERY_S = 10.0  # a progress line every this much mission time
+PHYSICS = "physics"
+STATE_NAMES = {mavlink.MAV_STATE_BOOT: "boot", mavlink.MAV_STATE_STANDBY: "standby",
+               mavlink.MAV_STATE_ACTIVE: "active"}
 
 
 class FleetRecorder:
@@ -75,7 +80,8 @@ class FleetRecorder:
 
 class GroundStation:
     def __init__(self, mission: Mission, link: wire.Link, *,
-                 forward: list[tuple[str, int]] = (), start_timeout_s: float = 120.0) -> None:
+                 forward: list[tuple[str, int]] = (), start_timeout_s: float = 600.0,
+                 events: EventLog | None = None) -> None:
         self.mission = mission
         self.link = link
         self.forward = list(forward)
@@ -86,6 +92,10 @@ class GroundStation:
         self.vehicles: set[int] = set()
         self.started: set[int] = set()
         self.ready: set[int] = set()  # onboards whose pre-flight is done
+        self.physics_ready = False  # the physics said STANDBY/ACTIVE: compiled and bound
+        self.process_state: dict[str, str] = {}  # "physics", "onboard i" -> boot/standby/...
+        self.events = events if events is not None else EventLog(None)
+        self._progress: tuple[float, float] | None = None  # (mission s, wall s) of the last
         self.t0 = 0.0  # simulation time of way-point index 0
         self.rec = FleetRecorder(self.m)
         self.outer = {"t": [], "load": [], "ref": [], "l": [], "uav_ref": [], "uav": []}
@@ -111,10 +121,15 @@ class GroundStation:
         kind = msg.get_type()
         sysid, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if kind == "HEARTBEAT":
+            ready = msg.system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE)
             if comp == wire.COMP_ONBOARD and 1 <= sysid <= self.m:
                 self.onboard.setdefault(sysid, self._last_addr)
-                if msg.system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE):
+                self._process_state(f"onboard {sysid}", msg.system_status)
+                if ready:
                     self.ready.add(sysid)
+            elif comp == wire.COMP_AUTOPILOT and sysid == wire.SYS_PAYLOAD:
+                self._process_state(PHYSICS, msg.system_status)
+                self.physics_ready = self.physics_ready or ready
             elif comp == wire.COMP_AUTOPILOT and 1 <= sysid <= self.m:
                 self.vehicles.add(sysid)
             return
@@ -143,6 +158,19 @@ class GroundStation:
             elif comp == wire.COMP_ONBOARD and name == "mpc_stat":
                 self.mpc_soft += int(msg.value == 1.0)
                 self.mpc_fallback += int(msg.value == 2.0)
+
+    def _process_state(self, name: str, status: int) -> None:
+        state = STATE_NAMES.get(status, f"status {status}")
+        if self.process_state.get(name) != state:
+            self.process_state[name] = state
+            self.events.write("process_state", sim_s=self.sim_time_s or None, process=name,
+                              state=state)
+            log(f"{name}: {state}")
+
+    def _not_ready(self) -> list[str]:
+        """What the mission start waits for, by name ("physics", "onboard 3")."""
+        out = [] if self.physics_ready else [PHYSICS]
+        return out + [f"onboard {i}" for i in range(1, self.m + 1) if i not in self.ready]
 
     def _pump(self, timeout_s: float) -> None:
         forwarded = None
@@ -184,25 +212,31 @@ class GroundStation:
             self.link.send(msg, addr)
 
     def start(self) -> None:
-        """Wait for every UAV, preload the buffers, arm and start them."""
+        """Wait until the physics and every onboard say they are ready (compiled, bound, and
+        with an autopilot its pre-flight done: HEARTBEAT STANDBY), then preload the buffers,
+        arm and start every UAV. Nothing is sent to an onboard before that."""
         t_end = time.monotonic() + self.start_timeout_s
-        log(f"waiting for {self.m} onboard processes")
-        while len(self.onboard) < self.m:
+        waiting: list[str] | None = None
+        while missing := self._not_ready():
+            if missing != waiting:
+                waiting = missing
+                self.events.write("waiting", sim_s=None, **{"for": missing})
+                log(f"waiting for {', '.join(missing)} "
+                    f"(fleet ready: {len(self.ready)}/{self.m})")
             self._pump(0.1)
             self._status()
             if time.monotonic() > t_end:
-                missing = sorted(set(range(1, self.m + 1)) - set(self.onboard))
-                raise TimeoutError(f"no HEARTBEAT from onboard of UAV(s) {missing}")
-        while len(self.ready) < self.m:  # pre-flight (mode, arming, take-off with an autopilot)
-            self._pump(0.1)
-            self._status()
-            if time.monotonic() > t_end:
-                raise TimeoutError(f"UAV(s) {sorted(set(range(1, self.m + 1)) - self.ready)} "
-                                   "never became ready")
+                never = [n for n in missing if n not in self.process_state]
+                raise TimeoutError(
+                    f"not ready after {self.start_timeout_s:g} s: {', '.join(missing)}"
+                    + (f" (never heard: {', '.join(never)})" if never else ""))
+        self.events.write("fleet_ready", sim_s=self.sim_time_s or None, n_uavs=self.m)
+        log(f"fleet ready: {self.m}/{self.m}, physics ready")
         dt = self.mission.mpc.dt_s
         if self.sim_time_s > 0:  # the clock already runs: start a little ahead, on the grid
             self.t0 = (np.floor(self.sim_time_s / dt) + round(START_AHEAD_S / dt)) * dt
         log(f"mission clock: way-point 0 at t = {self.t0:.1f} s")
+        self.events.write("first_waypoint", sim_s=self.sim_time_s or None, time_s=self.t0)
         # the first N-1 way-points and, one outer step ahead of need, index N-1
         initial = [*self.source.initial(), self.source.next()]
         while len(self.started) < self.m:
@@ -257,10 +291,26 @@ class GroundStation:
             self.over = True
             return
         self._send_waypoint(self.source.next())
-        if k % 20 == 0:
-            d = np.linalg.norm(p[:2] - self.source.goal_ne_m)
-            log(f"t = {t - self.t0:6.1f} s  payload {d:6.1f} m from goal  "
-                f"(wall {time.perf_counter() - self.wall0:5.1f} s)")
+        every = max(1, round(PROGRESS_EVERY_S / self.mission.mpc.dt_s))
+        if k % every == 0:
+            self._report_progress(t - self.t0, p[:2], ref.load_ne_m)
+
+    def _report_progress(self, t_s: float, payload_ne_m: np.ndarray,
+                         reference_ne_m: np.ndarray) -> None:
+        """A progress line: mission time, distance to the goal, E now (27), achieved speed
+        (simulated per wall second since the last line)."""
+        wall = time.perf_counter()
+        d = float(np.linalg.norm(payload_ne_m - self.source.goal_ne_m))
+        e = float(np.linalg.norm(payload_ne_m - np.asarray(reference_ne_m)))
+        speed = None
+        if self._progress is not None and wall > self._progress[1]:
+            speed = (t_s - self._progress[0]) / (wall - self._progress[1])
+        self._progress = (t_s, wall)
+        self.events.write("progress", sim_s=self.sim_time_s, t_s=t_s, goal_distance_m=d,
+                          e_m=e, speed=speed)
+        log(f"t = {t_s:6.1f} s  payload {d:6.1f} m from goal  E {e:.3f} m  "
+            + ("" if speed is None else f"x{speed:.2f} real time  ")
+            + f"(wall {wall - self.wall0:5.1f} s)")
 
     def fly(self) -> None:
         while not self.over:

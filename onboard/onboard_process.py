@@ -19,6 +19,7 @@ the new input applies when the solve is done.
 
 from __future__ import annotations
 
+import copy
 import sys
 import time
 
@@ -40,7 +41,7 @@ class OnboardNode:
     def __init__(self, uav_id: int, link: wire.Link, *, mpc: MpcParams, inner: InnerLoopParams,
                  vehicle: VehicleParams, gravity_m_s2: float, altitude_m: float,
                  physics_addr: tuple[str, int], gcs_addr: tuple[str, int],
-                 lockstep: bool = True, waypoint_wait_s: float = 2.0,
+                 lockstep: bool = True, waypoint_wait_s: float = 20.0,
                  autopilot=None) -> None:
         self.id = uav_id
         self.link = link
@@ -73,6 +74,20 @@ class OnboardNode:
         self.max_climb_m_s = 1.0
         # not lockstep: the outer loop solves in the background, the inner loop keeps its clock
         self.worker = None if lockstep else OuterWorker(self.outer)
+
+    # -- ready before the clock ------------------------------------------------------------
+    def warm_up(self) -> float:
+        """Run every step of the loop once on scratch copies (an outer step on a scratch
+        OuterLoop: cvxpy compiles the MPC once per process; the compiled inner path), so that
+        no step of the flight waits for a compiler; returns the seconds it took."""
+        t0 = time.perf_counter()
+        outer = OuterLoop(self.mpc)
+        meas = VehicleMeasurement(np.array([0.0, 0.0, -self.altitude[0]]), np.zeros(3),
+                                  np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+        outer.outer_step(0.0, meas, np.zeros((self.mpc.horizon, 2)))
+        outer.velocity_reference(0.0)
+        warm_up_inner_path(self.inner, self.altitude[0], self.id)
+        return time.perf_counter() - t0
 
     # -- receiving ----------------------------------------------------------------------------
     def _handle(self, msg) -> wire.VehicleTruth | None:
@@ -273,6 +288,23 @@ class OnboardNode:
             self._poll(0.02)
         if not self.buffer.has(k):
             self.late_waypoints += 1
+
+
+def warm_up_inner_path(inner: InnerLoopBank, altitude_m: float, uav_id: int = 1) -> None:
+    """Every compiled function of an onboard's inner step, run once on scratch copies (numba
+    compiles on a function's first call, or loads it from its cache): a state packed and parsed
+    as the physics sends it, the inner loop on it, the motor command packed and parsed.
+    ``inner`` is not changed."""
+    mav = mavlink.MAVLink(None, srcSystem=uav_id, srcComponent=wire.COMP_AUTOPILOT)
+    truth = wire.VehicleTruth(0.0, np.array([0.0, 0.0, -altitude_m]), np.zeros(3),
+                              np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+    (msg,) = wire.parse_datagram(wire.odometry(mav, truth).pack(mav))
+    s = wire.parse_odometry(msg)
+    cmd = copy.deepcopy(inner).step(
+        s.position_ned_m.reshape(1, 3), s.velocity_ned_m_s.reshape(1, 3),
+        s.quat_wxyz.reshape(1, 4), s.rate_frd_rad_s.reshape(1, 3), np.zeros((1, 2)),
+        np.zeros((1, 2)), np.array([altitude_m]), np.zeros(1))
+    wire.parse_datagram(wire.actuators(mav, 0.0, cmd[0]).pack(mav))
 
 
 def log(uav_id: int, text: str) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 import statistics
 import tempfile
@@ -99,13 +100,15 @@ def bench_sitl(repeats: int = 3) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(repeats):
             out = Path(tmp) / f"lockstep{r}"
-            run_sitl(load_mission("paper-obstacles"), out, port_offset=40, log=lambda s: None)
+            run_sitl(load_mission("paper-obstacles"), out, speed=math.inf, port_offset=40,
+                     log=lambda s: None)
             stats = json.loads((out / "physics_stats.json").read_text())
             factors.append(stats["flight_sim_s"] / stats["flight_wall_s"])
         paced = []  # (missed fraction, steps, longest late run, completed, E_mean)
         for r in range(repeats):
             out = Path(tmp) / f"paced16_{r}"
-            m16 = run_sitl(_m16_mission(), out, speed=1.0, port_offset=40, log=lambda s: None)
+            m16 = run_sitl(_m16_mission(), out, speed=1.0, free_running=True, port_offset=40,
+                           log=lambda s: None)
             stats = json.loads((out / "physics_stats.json").read_text())
             paced.append((stats["missed"] / max(1, stats["steps"] * stats["n_uavs"]),
                           stats["steps"], stats["longest_late_steps"], m16["completed"],

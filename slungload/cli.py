@@ -68,8 +68,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
+    import math
     import signal
     import time
+
+    launched = time.time()
 
     def _interrupt(signum, frame):  # SIGTERM like Ctrl-C: stop every process we started
         raise KeyboardInterrupt
@@ -80,20 +83,46 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
     mission = load_mission(args.mission)
     out = Path(args.out) if args.out else Path("runs") / f"{mission.name}-sitl-{time.strftime('%Y%m%d-%H%M%S')}"
-    if args.speed is not None and args.speed <= 0:
-        raise ValueError(f"--speed = {args.speed} must be > 0")
+    speed = math.inf if args.lockstep else args.speed
+    if args.free_running and math.isinf(speed):
+        raise ValueError("--free-running needs a finite --speed (it steps by the wall clock)")
     try:
-        metrics = run_sitl(mission, out, speed=None if args.lockstep else args.speed,
+        metrics = run_sitl(mission, out, speed=speed, free_running=args.free_running,
                            standin=args.autopilot_standin,
                            web_port=None if args.no_web else args.port,
-                           port_offset=args.port_offset,
+                           port_offset=args.port_offset, launched_unix_s=launched,
                            log=lambda s: print(s, file=sys.stderr, flush=True))
     except SitlError as exc:
         print(f"slungload sitl: {exc}", file=sys.stderr)
         return 1
-    print(f"run folder: {out}", file=sys.stderr)
-    _print_result(metrics, args.json)
+    if args.json:
+        _print_result(metrics, True)
+    else:
+        for line in outcome_lines(metrics, out):
+            print(line, flush=True)
     return 0 if metrics["completed"] else 1
+
+
+def outcome_lines(metrics: dict, run_dir: Path) -> list[str]:
+    """The end of a flight in plain words: COMPLETED/FAILED with the figures that matter, the
+    run folder, how to replay it, and (free-running) the late motor commands."""
+    if metrics["completed"]:
+        head = (f"COMPLETED in {metrics['sim_time_s']:.1f} s: E_mean {metrics['e_mean_m']:.3f} m, "
+                f"E_max {metrics['e_max_m']:.2f} m, max tilt {metrics['max_tilt_deg']:.1f} deg, "
+                f"run folder {run_dir}")
+    else:
+        head = (f"FAILED at t = {metrics['sim_time_s']:.1f} s: {metrics['failure_reason']}; "
+                f"run folder {run_dir}")
+    lines = [head]
+    stats = run_dir / "physics_stats.json"
+    if stats.is_file():
+        s = json.loads(stats.read_text())
+        if s.get("free_running"):
+            total = max(1, s["steps"] * s["n_uavs"])
+            lines.append(f"free-running: {s['missed']} late motor commands of {total} "
+                         f"({100.0 * s['missed'] / total:.2f} %)")
+    lines.append(f"replay: slungload replay {run_dir}")
+    return lines
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -137,9 +166,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("sitl", help="the SITL fleet: physics, onboards, ground station, web")
     st.add_argument("--mission", default="paper-obstacles", help="built-in name or TOML file")
+    from slungload.processes import positive_speed
+
     clock = st.add_mutually_exclusive_group()
-    clock.add_argument("--lockstep", action="store_true", help="deterministic lockstep")
-    clock.add_argument("--speed", type=float, default=1.0, help="paced at X times real time")
+    clock.add_argument("--speed", type=positive_speed, default=1.0,
+                       help="lockstep throttled to X times real time (default 1): the physics "
+                            "never steps without every UAV's command nor ahead of the wall clock; "
+                            "a slow host slows the flight, never crashes it")
+    clock.add_argument("--lockstep", action="store_true",
+                       help="lockstep as fast as the host allows")
+    st.add_argument("--free-running", action="store_true",
+                    help="the physics steps by the wall clock at --speed with the newest "
+                         "commands, late ones counted (as with real autopilots or hardware)")
     st.add_argument("--no-web", action="store_true", help="do not start the web view")
     st.add_argument("--port", type=int, default=8080, help="web view port")
     st.add_argument("--out", help="run folder (default runs/NAME-sitl-TIME)")

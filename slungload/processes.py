@@ -3,13 +3,17 @@ another machine (give the peers' HOST:PORT)."""
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 from slungload import wire
+from slungload.wire import mavlink
 
 
 def _stop_on_sigterm() -> None:
@@ -34,6 +38,26 @@ def _throughput_scheduling() -> bool:
     except OSError:
         return False
     return True
+
+
+def clock_text(speed: float, *, free_running: bool = False) -> str:
+    """How a clock is described in logs: "lockstep x1", "lockstep, as fast as possible",
+    "free-running x2"."""
+    if free_running:
+        return f"free-running x{speed:g}"
+    return "lockstep, as fast as possible" if math.isinf(speed) else f"lockstep x{speed:g}"
+
+
+def positive_speed(text: str) -> float:
+    """argparse type of --speed: a number > 0 (inf allowed: as fast as possible)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed = {text!r} must be a number > 0") from None
+    if not value > 0:  # also refuses NaN
+        raise argparse.ArgumentTypeError(f"--speed = {text} must be > 0 (inf: as fast as "
+                                         "possible)")
+    return value
 
 
 def _mission(args):
@@ -63,17 +87,24 @@ def main_physics(args) -> int:
         standin_links = [wire.Link(wire.PORT_STANDIN_BASE + args.port_offset + i,
                                    src_system=i, src_component=wire.COMP_AUTOPILOT, host=host)
                          for i in range(1, mission.world.n_uavs + 1)]
+    speed = math.inf if args.lockstep else args.speed
+    if args.free_running and math.isinf(speed):
+        raise ValueError("--free-running needs a finite --speed (it steps by the wall clock)")
     node = PhysicsNode(make_world(mission), link, onboard_addrs=onboard, gcs_addr=gcs,
-                       inner_dt_s=mission.inner.dt_s, lockstep=args.speed is None,
-                       speed=args.speed or 1.0,
+                       inner_dt_s=mission.inner.dt_s, lockstep=not args.free_running,
+                       speed=speed,
                        max_time_s=mission.completion.time_limit_s + 60.0,
                        standin=args.autopilot_standin, standin_links=standin_links,
                        standin_loops=loops, altitude_m=mission.flight.altitude_m,
                        telemetry_hz=args.telemetry_hz, outer_dt_s=mission.mpc.dt_s)
-    mode = "lockstep" if args.speed is None else f"paced x{args.speed:g}"
+    mode = clock_text(speed, free_running=args.free_running)
     if args.autopilot_standin:
         mode += f", stand-in {args.autopilot_standin} autopilots"
-    log(f"{mission.name}: {mission.world.n_uavs} UAVs, {mode}, port {link.port}")
+    with wire.BootBeacon(link, gcs, mav_type=mavlink.MAV_TYPE_GENERIC,
+                         autopilot=mavlink.MAV_AUTOPILOT_INVALID, src_system=wire.SYS_PAYLOAD,
+                         src_component=wire.COMP_AUTOPILOT):
+        log(f"compiled in {node.warm_up():.1f} s")
+    log(f"{mission.name}: {mission.world.n_uavs} UAVs, {mode}, port {link.port}; ready")
     try:
         stats = node.run()
     except KeyboardInterrupt:
@@ -82,6 +113,8 @@ def main_physics(args) -> int:
         f"{stats.missed} missed commands")
     if args.stats:
         doc = {"steps": stats.steps, "missed": stats.missed, "n_uavs": mission.world.n_uavs,
+               "free_running": bool(args.free_running),
+               "speed": None if math.isinf(speed) else speed,
                "sim_time_s": node.world.time_s, "wall_s": stats.wall_s,
                "flight_sim_s": stats.steps * node.dt, "flight_wall_s": stats.flight_wall_s,
                "longest_late_steps": stats.longest_late_steps}
@@ -116,11 +149,19 @@ def main_onboard(args) -> int:
                                           source_component=wire.COMP_ONBOARD)
         autopilot = AutopilotLink(conn, i, altitude_m=mission.flight.altitude_m)
         log(i, f"autopilot link {args.autopilot}")
-    node = OnboardNode(i, link, mpc=mission.mpc, inner=mission.inner,
-                       vehicle=mission.world.vehicle, gravity_m_s2=mission.world.gravity_m_s2,
-                       altitude_m=mission.flight.altitude_m, physics_addr=physics,
-                       gcs_addr=gcs, lockstep=not args.paced and autopilot is None,
-                       autopilot=autopilot)
+    with wire.BootBeacon(link, gcs, mav_type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                         autopilot=mavlink.MAV_AUTOPILOT_INVALID, src_system=i,
+                         src_component=wire.COMP_ONBOARD):
+        node = OnboardNode(i, link, mpc=mission.mpc, inner=mission.inner,
+                           vehicle=mission.world.vehicle,
+                           gravity_m_s2=mission.world.gravity_m_s2,
+                           altitude_m=mission.flight.altitude_m, physics_addr=physics,
+                           gcs_addr=gcs, lockstep=not args.free_running and autopilot is None,
+                           autopilot=autopilot)
+        log(i, f"compiled in {node.warm_up():.1f} s")
+        if args.delay_ready_s > 0:  # fault injection (tests): a process slow to be ready
+            log(i, f"delaying ready by {args.delay_ready_s:g} s")
+            time.sleep(args.delay_ready_s)
     batch = node.lockstep and _throughput_scheduling()
     log(i, f"listening on {link.port}, physics {physics}, gcs {gcs}"
         + (" (lockstep: SCHED_BATCH)" if batch else ""))
@@ -141,6 +182,7 @@ def main_onboard(args) -> int:
 
 
 def main_gcs(args) -> int:
+    from groundstation.event_log import EventLog
     from groundstation.gcs_process import GroundStation, log
     from groundstation.run_folder import write_run
 
@@ -155,7 +197,8 @@ def main_gcs(args) -> int:
     link = wire.Link(ports.gcs, src_system=wire.SYS_GCS, src_component=wire.COMP_GCS,
                      host=args.host, tlog=tlog)
     forward = [wire.parse_addr(a) for a in args.forward]
-    gs = GroundStation(mission, link, forward=forward)
+    events = EventLog(out / "events.jsonl" if out is not None else None)
+    gs = GroundStation(mission, link, forward=forward, events=events)
     log(f"{mission.name}: listening on {link.port}, forwarding to {forward}")
     try:
         gs.start()
@@ -164,6 +207,8 @@ def main_gcs(args) -> int:
         log("interrupted: writing what was flown")
     metrics, series = gs.metrics()
     doc = metrics.as_dict()
+    events.write("mission_over", sim_s=gs.sim_time_s, completed=doc["completed"],
+                 reason=doc["failure_reason"], t_s=doc["sim_time_s"])
     gs.final_reason = doc["failure_reason"]
     gs.final_state = "completed" if doc["completed"] else "failed"
     gs._status(force=True)
@@ -171,6 +216,7 @@ def main_gcs(args) -> int:
         write_run(out, mission, doc, series)
         log(f"run folder: {out}")
     link.close()
+    events.close()
     if args.json:
         sys.stdout.write(json.dumps(doc) + "\n")
     return 0
@@ -181,8 +227,16 @@ def add_process_commands(sub) -> None:
     common = {"default": "paper-obstacles", "help": "built-in name or TOML file"}
     p = sub.add_parser("physics", help="the physics process (the world as a MAVLink peer)")
     p.add_argument("--mission", **common)
-    p.add_argument("--speed", type=float, help="paced at X times real time (default: lockstep)")
-    p.add_argument("--lockstep", action="store_true", help="lockstep (the default)")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--speed", type=positive_speed, default=1.0,
+                       help="lockstep throttled to X times real time (default 1; a slow host "
+                            "slows the flight, never crashes it)")
+    clock.add_argument("--lockstep", action="store_true",
+                       help="lockstep as fast as the host allows (no wall clock)")
+    p.add_argument("--free-running", action="store_true",
+                   help="do not wait for the onboards' commands: step at X times real time "
+                        "with the newest command (real autopilots, hardware; late commands "
+                        "are counted)")
     p.add_argument("--host", default=wire.HOST)
     p.add_argument("--onboard-host", default=wire.HOST)
     p.add_argument("--gcs", help="ground station HOST:PORT")
@@ -201,9 +255,12 @@ def add_process_commands(sub) -> None:
     o.add_argument("--host", default=wire.HOST)
     o.add_argument("--physics", help="physics HOST:PORT")
     o.add_argument("--gcs", help="ground station HOST:PORT")
-    o.add_argument("--paced", action="store_true",
-                   help="real time: never wait for way-points, solve the MPC in the background "
-                        "(implied by --autopilot: a vehicle's loop must not block)")
+    o.add_argument("--free-running", "--paced", dest="free_running", action="store_true",
+                   help="for a free-running physics or a real vehicle: never wait for "
+                        "way-points, solve the MPC in the background (implied by --autopilot: "
+                        "a vehicle's loop must not block)")
+    o.add_argument("--delay-ready-s", type=float, default=0.0, metavar="S",
+                   help="fault injection for tests: say ready S seconds after compiling")
     o.add_argument("--autopilot", metavar="CONNECTION",
                    help="a real autopilot (pymavlink connection: udpout:HOST:PORT, "
                         "/dev/ttyACM0, tcp:HOST:PORT); the MPC then streams velocity setpoints")

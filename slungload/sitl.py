@@ -6,6 +6,7 @@ last log lines)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -14,7 +15,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from groundstation.mission import Mission, mission_to_toml
+from slungload.processes import clock_text
 
 
 @dataclass
@@ -62,29 +66,118 @@ def _stop_all(children: list[Child], grace_s: float = 3.0) -> None:
             c.proc.wait()
 
 
-def run_sitl(mission: Mission, out_dir: Path, *, speed: float | None = None,
-             standin: str | None = None, web_port: int | None = None, port_offset: int = 0,
-             log=print) -> dict:
+def precompile(mission: Mission, log=print) -> float:
+    """Compile (or load from numba's cache) every compiled function the fleet runs in its loop,
+    here, once, before any process starts: on a first run (cold cache) the children then load
+    the cache instead of compiling side by side, six at a time on two cores. Says what it does
+    when it takes a while; returns the seconds it took."""
+    import threading
+
+    from groundstation.runner import make_world
+    from onboard.inner_loop import InnerLoopBank
+    from onboard.onboard_process import warm_up_inner_path
+    from vehicle_sim.physics_process import warm_up_step_path
+
+    t0 = time.perf_counter()
+    slow = threading.Timer(1.5, lambda: log(
+        "sitl: compiling the physics and the controllers (first run only, about a minute on "
+        "2 cores; later runs load them from the cache)..."))
+    slow.daemon = True
+    slow.start()
+    try:
+        world = make_world(mission)
+        cfg = mission.world
+        hover = np.full((cfg.n_uavs, 4), cfg.hover_rotor_speed_rad_s()
+                        / cfg.vehicle.rotor_speed_max_rad_s)
+        warm_up_step_path(world, hover)
+        inner = InnerLoopBank(mission.inner, cfg.vehicle, 1, gravity_m_s2=cfg.gravity_m_s2)
+        warm_up_inner_path(inner, mission.flight.altitude_m)
+    finally:
+        slow.cancel()
+    took = time.perf_counter() - t0
+    if took > 1.5:
+        log(f"sitl: compiled in {took:.0f} s")
+    return took
+
+
+class StoryTeller:
+    """Turns the ground station's event log into the terminal's story: what the start waits
+    for, "fleet ready", a progress line every 10 s of mission time (with the achieved speed
+    and, when the host cannot keep the speed asked for, a word on it)."""
+
+    def __init__(self, events_path: Path, *, speed: float, free_running: bool,
+                 launched_unix_s: float, log=print) -> None:
+        from groundstation.event_log import EventTail
+
+        self.tail = EventTail(events_path)
+        self.speed = speed
+        self.free_running = free_running
+        self.launched = launched_unix_s
+        self.log = log
+        self._last_wait = 0.0
+        self.first_waypoint_s: float | None = None  # wall seconds from launch
+
+    def poll(self) -> None:
+        for ev in self.tail.new():
+            kind = ev.get("event")
+            if kind == "waiting" and time.monotonic() - self._last_wait >= 2.0:
+                self._last_wait = time.monotonic()
+                self.log(f"sitl: waiting for {', '.join(ev.get('for') or [])}")
+            elif kind == "fleet_ready":
+                n = ev.get("n_uavs")
+                self.log(f"sitl: fleet ready: {n}/{n} onboards and the physics, "
+                         f"{ev['wall_unix_s'] - self.launched:.1f} s after launch")
+            elif kind == "first_waypoint":
+                self.first_waypoint_s = ev["wall_unix_s"] - self.launched
+            elif kind == "progress":
+                self.log(self._progress_line(ev))
+
+    def _progress_line(self, ev: dict) -> str:
+        text = (f"t = {ev['t_s']:6.1f} s  payload {ev['goal_distance_m']:6.1f} m from goal  "
+                f"E {ev['e_m']:.3f} m")
+        got = ev.get("speed")
+        if got is not None:
+            text += f"  x{got:.2f} real time"
+            if math.isfinite(self.speed) and got < 0.9 * self.speed:
+                text += (f" (asked x{self.speed:g}: the host cannot keep up"
+                         + ("; late commands are counted)" if self.free_running else
+                            "; lockstep keeps the flight exact, only slower)"))
+        return text
+
+
+def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
+             free_running: bool = False, standin: str | None = None,
+             web_port: int | None = None, port_offset: int = 0, log=print,
+             launched_unix_s: float | None = None) -> dict:
     """Fly the mission with real processes; returns the metrics object (raises SitlError if a
-    process died). ``speed`` None means lockstep."""
+    process died). The clock is lockstep throttled to ``speed`` x real time (``inf``: as fast
+    as the host allows), or with ``free_running`` the physics steps by the wall clock with the
+    newest commands."""
+    if free_running and not math.isfinite(speed):
+        raise ValueError("free_running needs a finite speed")
+    launched = time.time() if launched_unix_s is None else launched_unix_s
     out_dir = Path(out_dir)
     log_dir = out_dir / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
     mission_file = out_dir / "mission.toml"
     mission_file.write_text(mission_to_toml(mission))
+    precompile(mission, log)
     common = ["--mission", str(mission_file), "--port-offset", str(port_offset)]
     children: list[Child] = []
+    story = StoryTeller(out_dir / "events.jsonl", speed=speed, free_running=free_running,
+                        launched_unix_s=launched, log=log)
     try:
         phys = ["physics", *common, "--stats", str(out_dir / "physics_stats.json")]
-        if speed is not None:
-            phys += ["--speed", str(speed)]
+        phys += ["--lockstep"] if math.isinf(speed) else ["--speed", repr(speed)]
+        if free_running:
+            phys.append("--free-running")
         if standin:
             phys += ["--autopilot-standin", standin]
         children.append(_spawn("physics", phys, log_dir))
         for i in range(1, mission.world.n_uavs + 1):
             argv = ["onboard", "--id", str(i), *common]
-            if speed is not None:
-                argv.append("--paced")
+            if free_running:
+                argv.append("--free-running")
             if standin:
                 argv += ["--autopilot", f"udpout:127.0.0.1:{_standin_port(port_offset, i)}"]
             children.append(_spawn(f"onboard {i}", argv, log_dir))
@@ -104,8 +197,10 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float | None = None,
         ground = _spawn("gcs", gcs, log_dir)
         children.append(ground)
         (out_dir / "pids.json").write_text(json.dumps({c.name: c.proc.pid for c in children}))
-        log(f"sitl: {len(children)} processes started; logs in {log_dir}")
+        log(f"sitl: {len(children)} processes started ({clock_text(speed, free_running=free_running)}); "
+            f"logs in {log_dir}")
         while True:
+            story.poll()
             code = ground.proc.poll()
             if code is not None:
                 if code != 0:
@@ -120,6 +215,7 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float | None = None,
             time.sleep(0.1)
     finally:
         _stop_all(children)
+    story.poll()
     metrics_path = out_dir / "metrics.json"
     if not metrics_path.is_file():
         raise SitlError(f"the ground station wrote no metrics:\n{ground.tail()}")

@@ -20,7 +20,13 @@ where our dataclasses are packed into and unpacked from MAVLink.
     web          255.191            PARAM_SET "TURB_W20", COMMAND_LONG MAV_CMD_USER_1
                                     (gust) and DO_PAUSE_CONTINUE (physics, system 100) on demand
     physics      100.1              PARAM_VALUE, COMMAND_ACK (asker); NAMED_VALUE_FLOAT
-                                    "turb_w20" (gcs)                                 1 Hz
+                                    "turb_w20", free-running also "late_cmds" (gcs)  1 Hz
+
+Readiness (HEARTBEAT system_status): a process says MAV_STATE_BOOT while it compiles (a
+background beacon, 1 Hz), MAV_STATE_STANDBY once everything it runs in the loop is compiled and
+its sockets are bound, MAV_STATE_ACTIVE once it flies (the physics: once its clock runs). The
+ground station starts the mission (ARM, MISSION_START, the way-point stream) only when the
+physics (100.1) and every onboard (i.191) say STANDBY or ACTIVE.
 
 A step's telemetry to the GCS travels as one datagram of concatenated packets (``Link.queue``),
 as do an onboard's three outer-step messages. The per-step messages are packed and parsed by
@@ -46,6 +52,7 @@ import math  # noqa: E402
 import select  # noqa: E402
 import socket  # noqa: E402
 import struct  # noqa: E402
+import threading  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
@@ -71,6 +78,7 @@ PARAM_TURBULENCE = "TURB_W20"  # physics parameter (system 100): Von Karman W20,
 CMD_TRIGGER_GUST = mavlink.MAV_CMD_USER_1  # to system 100: params 1-3 amplitude NED m/s, 4 length m
 TELEMETRY_HZ = 50.0  # vehicle and payload telemetry to the GCS (an autopilot streams 10-50 Hz)
 PORT_STANDIN_BASE = 14800  # stand-in autopilot of UAV i (inside the physics process)
+NAME_LATE_COMMANDS = "late_cmds"  # physics (100.1), free-running: late motor commands so far
 
 
 @dataclass(frozen=True)
@@ -377,3 +385,40 @@ class Link:
         self.sock.close()
         if self.tlog is not None:
             self.tlog.close()
+
+
+class BootBeacon:
+    """HEARTBEAT with MAV_STATE_BOOT at 1 Hz from a background thread while the process
+    compiles (``with BootBeacon(link, addr, ...): warm_up()``), so that its peers know it is
+    alive and not yet ready. The link must not be used by anything else meanwhile."""
+
+    def __init__(self, link: Link, addr: tuple[str, int] | None, *, mav_type: int,
+                 autopilot: int, src_system: int, src_component: int,
+                 period_s: float = 1.0) -> None:
+        self.link, self.addr = link, addr
+        self._msg = (mav_type, autopilot)
+        self._src = (src_system, src_component)
+        self.period_s = period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="boot-beacon", daemon=True)
+
+    def _beat(self) -> None:
+        link = self.link
+        link.mav.srcSystem, link.mav.srcComponent = self._src
+        link.send(heartbeat(link.mav, *self._msg, state=mavlink.MAV_STATE_BOOT), self.addr)
+
+    def _run(self) -> None:
+        while True:
+            self._beat()
+            if self._stop.wait(self.period_s):
+                return
+
+    def __enter__(self) -> BootBeacon:
+        if self.addr is not None:
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()

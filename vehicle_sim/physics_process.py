@@ -6,15 +6,25 @@ and the ground station the vehicles' and the payload's telemetry; onboard i answ
 HIL_ACTUATOR_CONTROLS stamped with the time of the state it answers.
 
 Clock modes:
-- lockstep: step k is integrated only when every UAV's command for step k has arrived, so a run
-  is deterministic (the state is re-sent every ``resend_s`` of wall time while waiting, which
-  also lets late starters join; the clock stays at 0 until every onboard has started).
-- paced: step k is integrated at wall time t0 + k Delta t_inner / speed with the newest command
-  of each UAV; a command that was not there in time counts as a missed deadline.
+- lockstep (the default): step k is integrated only when every UAV's command for step k has
+  arrived, so a run is deterministic (the state is re-sent every ``resend_s`` of wall time while
+  waiting, which also lets late starters join; the clock stays at 0 until every onboard has
+  started). Throttled to the wall clock by ``speed`` (default 1, real time; ``inf`` as fast as
+  the host allows), as PX4's lockstep SITL: step k is not integrated before wall time
+  t0 + k Delta t_inner / speed, and a host too slow for ``speed`` slows the flight, never
+  crashes it.
+- free-running: step k is integrated at wall time t0 + k Delta t_inner / speed with the newest
+  command of each UAV; a command that was not there in time counts as a missed deadline (for
+  real autopilots, hardware in the loop, or to study late commands).
+
+Ready before the clock: ``warm_up`` runs every compiled function of the per-step path on a
+scratch copy of the world before the process sends anything; its HEARTBEAT (system 100) then
+says MAV_STATE_STANDBY until the clock runs and MAV_STATE_ACTIVE after.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 import select
 import sys
@@ -117,13 +127,19 @@ class PhysicsNode:
             link.mav.srcSystem, link.mav.srcComponent = wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT
             link.queue(wire.named_float(link.mav, t, "turb_w20",
                                         self.world.atmosphere.config.turbulence.w20_m_s), self.gcs)
+            if not self.lockstep:  # free-running: the late motor commands so far
+                link.queue(wire.named_float(link.mav, t, wire.NAME_LATE_COMMANDS,
+                                            float(self.stats.missed)), self.gcs)
             for i in range(self.m):
                 link.mav.srcSystem, link.mav.srcComponent = i + 1, wire.COMP_AUTOPILOT
                 link.queue(wire.heartbeat(link.mav, mavlink.MAV_TYPE_QUADROTOR,
                                           mavlink.MAV_AUTOPILOT_GENERIC), self.gcs)
+            # the physics' own state: STANDBY (compiled, bound, waiting for the fleet), ACTIVE
+            # (the clock runs)
             link.mav.srcSystem = wire.SYS_PAYLOAD
+            state = mavlink.MAV_STATE_ACTIVE if self._k > 0 else mavlink.MAV_STATE_STANDBY
             link.queue(wire.heartbeat(link.mav, mavlink.MAV_TYPE_GENERIC,
-                                      mavlink.MAV_AUTOPILOT_INVALID), self.gcs)
+                                      mavlink.MAV_AUTOPILOT_INVALID, state=state), self.gcs)
         link.flush()  # the GCS's telemetry of this step: one datagram
 
     def _receive(self, timeout_s: float) -> None:
@@ -255,8 +271,9 @@ class PhysicsNode:
                 log(f"refused gust: {exc}")
                 result = mavlink.MAV_RESULT_DENIED
         elif msg.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
-            if self.lockstep:
-                result = mavlink.MAV_RESULT_UNSUPPORTED  # lockstep: the clock follows the fleet
+            if self.lockstep and not math.isfinite(self.speed):
+                # as fast as possible: no wall clock to stand still against
+                result = mavlink.MAV_RESULT_UNSUPPORTED
             else:
                 self.paused = msg.param1 < 0.5
                 log("paused" if self.paused else "resumed")
@@ -265,6 +282,14 @@ class PhysicsNode:
         link.mav.srcSystem, link.mav.srcComponent = wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT
         link.send(link.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
                                               msg.get_srcComponent()), addr)
+
+    # -- ready before the clock ----------------------------------------------------------------
+    def warm_up(self) -> float:
+        """Run every compiled function of the per-step path once, on scratch copies, so that
+        the clock never waits for a compiler; returns the seconds it took."""
+        t0 = time.perf_counter()
+        warm_up_step_path(self.world, self._cmd, self.standin_loops if self.standin else None)
+        return time.perf_counter() - t0
 
     # -- loops ------------------------------------------------------------------------------
     def run(self) -> PhysicsStats:
@@ -283,6 +308,8 @@ class PhysicsNode:
         return self.stats
 
     def _run_lockstep(self) -> None:
+        throttled = math.isfinite(self.speed)
+        flight0 = 0.0
         while not self.stopped and self.world.time_s < self.max_time_s:
             t = self._step_t = self._k * self.dt
             self._answered = {i for i in range(self.m) if abs(self._cmd_time[i] - t) < 1e-7}
@@ -295,6 +322,12 @@ class PhysicsNode:
                     last_send = time.monotonic()
             if self.stopped:
                 break
+            if throttled and self._k > 0:
+                # never ahead of the wall clock x speed; a paused clock stands (the time it
+                # stood is taken out of the schedule)
+                flight0 += self._hold_until(flight0 + self._k * self.dt / self.speed)
+            if self.stopped:
+                break
             if self.standin is not None:
                 self._standin_motors()
             if self._k == 0:
@@ -303,6 +336,29 @@ class PhysicsNode:
             self._k += 1
             self.stats.steps += 1
             self.stats.flight_wall_s = time.perf_counter() - flight0
+
+    def _hold_until(self, wall_s: float) -> float:
+        """Receive (world control, re-sent answers) until perf_counter() >= wall_s and the clock
+        is not paused; returns how long it stood paused (s)."""
+        paused_s = 0.0
+        while not self.stopped:
+            if self.paused:
+                pause0 = time.perf_counter()
+                last_send = time.monotonic()
+                while self.paused and not self.stopped:
+                    self._receive(0.1)
+                    if time.monotonic() - last_send > 1.0:  # keep the viewers' heartbeats
+                        self._publish()
+                        last_send = time.monotonic()
+                stood = time.perf_counter() - pause0
+                paused_s += stood
+                wall_s += stood
+                continue
+            now = time.perf_counter()
+            if now >= wall_s:
+                break
+            self._receive(min(wall_s - now, 0.005))
+        return paused_s
 
     def _run_paced(self) -> None:
         # the clock starts when every onboard has answered the initial state
@@ -348,6 +404,33 @@ class PhysicsNode:
 
 
 WORLD_CONTROL = ("PARAM_SET", "PARAM_REQUEST_READ", "COMMAND_LONG")
+
+
+def warm_up_step_path(world: World, motor_commands: np.ndarray, standin_loops=None) -> None:
+    """Every compiled function of a physics step, run once on scratch copies (numba compiles on
+    a function's first call, or loads it from its cache): the world's step, its state and
+    views, the body-frame velocities, the per-step messages packed and parsed, and the
+    stand-in autopilots' loops (``standin_loops``, an InnerLoopBank of M). ``world`` is not
+    changed."""
+    world = copy.deepcopy(world)
+    world.step(motor_commands, world.config.dt_s)
+    s = world.state()
+    pos, vel, quat, rate = world.uav_views()
+    v_body = ned_to_body(quat, vel)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=wire.COMP_AUTOPILOT)
+    t = s.time_s
+    packets = [wire.odometry(mav, wire.VehicleTruth(t, pos[0], vel[0], quat[0], rate[0]),
+                             v_body[0]),
+               wire.local_position(mav, t, s.uav_position_ned_m[0], s.uav_velocity_ned_m_s[0]),
+               wire.attitude_quaternion(mav, t, s.uav_quat_wxyz[0], s.uav_rate_frd_rad_s[0]),
+               wire.named_float(mav, t, "tens1", s.wire_tension_n[0]),
+               wire.actuators(mav, t, motor_commands[0])]
+    for msg in packets:
+        wire.parse_datagram(msg.pack(mav))
+    if standin_loops is not None:
+        m = world.config.n_uavs
+        copy.deepcopy(standin_loops).step(pos, vel, quat, rate, np.zeros((m, 2)),
+                                          np.zeros((m, 2)), -pos[:, 2].copy(), np.zeros(m))
 
 
 def _steps_per_sample(telemetry_hz: float, inner_dt_s: float, outer_dt_s: float) -> int:
