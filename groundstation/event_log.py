@@ -44,7 +44,7 @@ class EventLog:
 
     def write(self, event: str, *, sim_s: float | None = None, **fields) -> dict:
         doc = {"event": event, "wall_unix_s": round(self._clock(), 3),
-               "sim_s": None if sim_s is None else round(float(sim_s), 3)}
+               "sim_s": None if sim_s is None else _clean(round(float(sim_s), 3))}
         doc.update({k: _clean(v) for k, v in fields.items()})
         self.events.append(doc)
         if self._f is not None:
@@ -82,3 +82,20 @@ class EventTail:
                 yield json.loads(line)
             except ValueError:
                 continue  # not ours to crash on: a line that is not an event is skipped
+
+
+def names_text(names: list[str]) -> str:
+    """Process names in few words: ["physics", "onboard 1", "onboard 2", "onboard 3",
+    "onboard 7"] -> "physics, onboards 1-3, 7"."""
+    ids = sorted(int(n.split()[1]) for n in names if n.startswith("onboard "))
+    others = [n for n in names if not n.startswith("onboard ")]
+    runs: list[str] = []
+    for i in ids:
+        if runs and runs[-1][1] == i - 1:
+            runs[-1] = (runs[-1][0], i)
+        else:
+            runs.append((i, i))
+    parts = [f"{a}" if a == b else f"{a}-{b}" for a, b in runs]
+    if parts:
+        others.append(("onboard " if len(ids) == 1 else "onboards ") + ", ".join(parts))
+    return ", ".join(others)

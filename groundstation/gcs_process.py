@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.event_log import EventLog
+from groundstation.event_log import EventLog, names_text
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from groundstation.mission import Mission
 from groundstation.mission_end import MissionJudge
@@ -221,15 +221,15 @@ class GroundStation:
             if missing != waiting:
                 waiting = missing
                 self.events.write("waiting", sim_s=None, **{"for": missing})
-                log(f"waiting for {', '.join(missing)} "
+                log(f"waiting for {names_text(missing)} "
                     f"(fleet ready: {len(self.ready)}/{self.m})")
             self._pump(0.1)
             self._status()
             if time.monotonic() > t_end:
                 never = [n for n in missing if n not in self.process_state]
                 raise TimeoutError(
-                    f"not ready after {self.start_timeout_s:g} s: {', '.join(missing)}"
-                    + (f" (never heard: {', '.join(never)})" if never else ""))
+                    f"not ready after {self.start_timeout_s:g} s: {names_text(missing)}"
+                    + (f" (never heard: {names_text(never)})" if never else ""))
         self.events.write("fleet_ready", sim_s=self.sim_time_s or None, n_uavs=self.m)
         log(f"fleet ready: {self.m}/{self.m}, physics ready")
         dt = self.mission.mpc.dt_s

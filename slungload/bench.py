@@ -87,23 +87,66 @@ def _m16_mission():
     return parse_mission(text, "klausen-circle-m16.toml")
 
 
-def bench_sitl(repeats: int = 3) -> dict:
-    """Lockstep real-time factor for M = 4 (paper-obstacles; the flight: simulated seconds per
-    wall second from the first integrated step to the last, start-up excluded) and, paced in
-    real time with M = 16, the fraction of inner-loop steps whose motor command came late (the
-    steps after the mission, when the onboards have stopped, excluded); medians over
-    ``repeats`` runs of each, every run's figure beside them."""
-    from groundstation.mission import load_mission
+def fleet_mission(m: int):
+    """paper-obstacles flown by M UAVs, for the lockstep scale bench: alpha_i = 2 pi i / M; l in
+    [l_min, l_max] with l_min just above the bound (13a) (d_UAV + delta) / sin(pi / M) and
+    l_max = max(5, l_min + 0.7) m; wires l_max + 1 m; the payload starts with its UAVs 1 m
+    inside X, and X grows by l_max - 5 m on every side so that the formation fits at the goal;
+    m_l / M of the payload on each inner loop. For M > 4 the reference counts as arrived within
+    1 m of the goal (a 32-UAV formation's reference settles 0.6 m short). M = 4 is the mission
+    itself."""
+    from groundstation.mission import load_mission, mission_to_toml, parse_mission
+
+    base = load_mission("paper-obstacles")
+    if m == base.world.n_uavs:
+        return base
+    f = base.formation
+    bound = (base.world.vehicle.radius_m + f.safety_distance_m) / math.sin(math.pi / m)
+    l_min = max(f.l_min_m, math.ceil((bound + 0.01) * 10.0) / 10.0)
+    l_max = max(f.l_max_m, round(l_min + 0.7, 1))
+    grow = l_max - f.l_max_m
+    start_l = round(0.5 * (l_min + l_max), 2)
+    lo, hi = base.mpc.state_lower, base.mpc.state_upper
+    mission = dataclasses.replace(
+        base, name=f"paper-obstacles-m{m}",
+        world=dataclasses.replace(base.world, n_uavs=m, wires=dataclasses.replace(
+            base.world.wires, length_m=l_max + 1.0)),
+        flight=dataclasses.replace(base.flight, start_l_m=start_l,
+                                   start_ne_m=(lo[0] + 1.0 + start_l, lo[2] + 1.0 + start_l)),
+        formation=dataclasses.replace(f, n_uavs=m, wire_length_m=l_max + 1.0, l_min_m=l_min,
+                                      l_max_m=l_max, angles_rad=tuple(
+            2.0 * math.pi * i / m for i in range(1, m + 1))),
+        mpc=dataclasses.replace(base.mpc, state_lower=(lo[0] - grow, lo[1], lo[2] - grow, lo[3]),
+                                state_upper=(hi[0] + grow, hi[1], hi[2] + grow, hi[3])),
+        inner=dataclasses.replace(base.inner,
+                                  payload_share_kg=base.world.payload.mass_kg / m),
+        planner=dataclasses.replace(base.planner, goal_radius_m=1.0))
+    # through the file format: every field validated and the derived ones derived again
+    return parse_mission(mission_to_toml(mission), f"{mission.name}.toml")
+
+
+def bench_sitl(repeats: int = 3, fleet_sizes: tuple[int, ...] = (4, 16, 32)) -> dict:
+    """Lockstep (as fast as possible) real-time factor of paper-obstacles flown by M UAVs
+    (``fleet_mission``; the flight: simulated seconds per wall second from the first integrated
+    step to the last, start-up excluded) and, free-running in real time with M = 16, the
+    fraction of inner-loop steps whose motor command came late (the steps after the mission,
+    when the onboards have stopped, excluded); medians over ``repeats`` runs of each, every
+    run's figure beside them."""
     from slungload.sitl import run_sitl
 
-    factors = []
+    factors: dict[str, list[float]] = {}
+    outcomes: dict[str, list[bool]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for r in range(repeats):
-            out = Path(tmp) / f"lockstep{r}"
-            run_sitl(load_mission("paper-obstacles"), out, speed=math.inf, port_offset=40,
-                     log=lambda s: None)
-            stats = json.loads((out / "physics_stats.json").read_text())
-            factors.append(stats["flight_sim_s"] / stats["flight_wall_s"])
+        for m in fleet_sizes:
+            mission = fleet_mission(m)
+            for r in range(repeats):
+                out = Path(tmp) / f"lockstep_m{m}_{r}"
+                metrics = run_sitl(mission, out, speed=math.inf, port_offset=40,
+                                   log=lambda s: None)
+                stats = json.loads((out / "physics_stats.json").read_text())
+                factors.setdefault(str(m), []).append(stats["flight_sim_s"]
+                                                      / stats["flight_wall_s"])
+                outcomes.setdefault(str(m), []).append(bool(metrics["completed"]))
         paced = []  # (missed fraction, steps, longest late run, completed, E_mean)
         for r in range(repeats):
             out = Path(tmp) / f"paced16_{r}"
@@ -114,14 +157,20 @@ def bench_sitl(repeats: int = 3) -> dict:
                           stats["steps"], stats["longest_late_steps"], m16["completed"],
                           m16["e_mean_m"]))
     missed, steps, _, _, e_mean = sorted(paced)[len(paced) // 2]  # the median run
-    return {"lockstep_realtime_factor": round(statistics.median(factors), 1),
-            "lockstep_realtime_factors": [round(f, 2) for f in factors],
-            "paced_m16_missed_fraction": round(missed, 5),
-            "paced_m16_missed_fractions": [round(p[0], 5) for p in paced],
-            "paced_m16_steps": steps,
-            "paced_m16_longest_late_steps": max(p[2] for p in paced),
-            "paced_m16_completed": [p[3] for p in paced],
-            "paced_m16_e_mean_m": round(e_mean, 4)}
+    out = {"lockstep_realtime_factor_m": {m: round(statistics.median(f), 2)
+                                          for m, f in factors.items()},
+           "lockstep_realtime_factors_m": {m: [round(x, 2) for x in f]
+                                           for m, f in factors.items()},
+           "lockstep_completed_m": outcomes}
+    if "4" in factors:
+        out["lockstep_realtime_factor"] = round(statistics.median(factors["4"]), 1)
+    out.update({"free_running_m16_missed_fraction": round(missed, 5),
+                "free_running_m16_missed_fractions": [round(p[0], 5) for p in paced],
+                "free_running_m16_steps": steps,
+                "free_running_m16_longest_late_steps": max(p[2] for p in paced),
+                "free_running_m16_completed": [p[3] for p in paced],
+                "free_running_m16_e_mean_m": round(e_mean, 4)})
+    return out
 
 
 def _median_us(fn, n: int, evict: np.ndarray | None) -> float:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation.event_log import EventTail, names_text
 from groundstation.mission import Mission, mission_to_toml
 from slungload.processes import clock_text
 
@@ -80,8 +81,8 @@ def precompile(mission: Mission, log=print) -> float:
 
     t0 = time.perf_counter()
     slow = threading.Timer(1.5, lambda: log(
-        "sitl: compiling the physics and the controllers (first run only, about a minute on "
-        "2 cores; later runs load them from the cache)..."))
+        "sitl: compiling the physics and the controllers (first run only, ~10-30 s; later "
+        "runs load them from numba's cache)..."))
     slow.daemon = True
     slow.start()
     try:
@@ -107,7 +108,6 @@ class StoryTeller:
 
     def __init__(self, events_path: Path, *, speed: float, free_running: bool,
                  launched_unix_s: float, log=print) -> None:
-        from groundstation.event_log import EventTail
 
         self.tail = EventTail(events_path)
         self.speed = speed
@@ -122,7 +122,7 @@ class StoryTeller:
             kind = ev.get("event")
             if kind == "waiting" and time.monotonic() - self._last_wait >= 2.0:
                 self._last_wait = time.monotonic()
-                self.log(f"sitl: waiting for {', '.join(ev.get('for') or [])}")
+                self.log(f"sitl: waiting for {names_text(ev.get('for') or [])}")
             elif kind == "fleet_ready":
                 n = ev.get("n_uavs")
                 self.log(f"sitl: fleet ready: {n}/{n} onboards and the physics, "

@@ -1,0 +1,210 @@
+"""Issue 10: a slow host slows the flight, never crashes it.
+
+- the default clock (lockstep throttled to the wall clock) flies the mission from a cold numba
+  cache with two CPU burners alongside, and matches the in-process run;
+- the ground station starts nothing before every process has said it is ready;
+- the terminal tells the story; bad clock flags are refused before anything starts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from groundstation.event_log import EventLog, EventTail, names_text  # noqa: E402
+from groundstation.mission import load_mission  # noqa: E402
+from groundstation.runner import run_mission  # noqa: E402
+from slungload.cli import outcome_lines  # noqa: E402
+from slungload.sitl import StoryTeller  # noqa: E402
+
+CLI = [sys.executable, "-m", "slungload.cli"]
+BURN = "while True: pass"
+
+
+@pytest.fixture
+def two_cpu_burners():
+    """Two busy processes at normal priority for the length of the test (a loaded host)."""
+    procs = [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(2)]
+    yield procs
+    for p in procs:
+        p.kill()
+        p.wait()
+
+
+@pytest.mark.slow
+def test_default_clock_from_a_cold_cache_on_a_busy_host(tmp_path: Path, two_cpu_burners):
+    """`slungload sitl` with no clock flag, every compiled function compiled in this run
+    (fresh NUMBA_CACHE_DIR), two CPU burners: the mission completes as in-process."""
+    out = tmp_path / "run"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    proc = subprocess.run([*CLI, "sitl", "--no-web", "--json", "--out", str(out),
+                           "--port-offset", "61"], capture_output=True, text=True, env=env,
+                          timeout=1500)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    sitl = json.loads(proc.stdout)  # --json: stdout is one JSON object, nothing else
+    ref = run_mission(load_mission("paper-obstacles")).metrics
+    stats = json.loads((out / "physics_stats.json").read_text())
+    print(f"\ncold cache + 2 burners, default clock: E_mean {sitl['e_mean_m']:.5f} m "
+          f"(in-process {ref.e_mean_m:.5f}), max tilt {sitl['max_tilt_deg']:.1f} deg, "
+          f"flight {stats['flight_wall_s']:.1f} s wall for {stats['flight_sim_s']:.1f} s")
+    assert sitl["completed"] is True, sitl["failure_reason"]
+    assert sitl["e_mean_m"] == pytest.approx(ref.e_mean_m, rel=0.02)
+    assert sitl["max_tilt_deg"] < 30.0
+    # the cache really was cold: the launcher compiled, and said so
+    assert "compiling the physics and the controllers" in proc.stderr
+    assert any((tmp_path / "numba-cache").rglob("*.nbi"))
+    # lockstep x1: never ahead of the wall clock (a busy host can only make it slower)
+    assert stats["flight_wall_s"] >= 0.99 * stats["flight_sim_s"] - 0.05
+    assert stats["missed"] == 0 and stats["free_running"] is False
+    # the story: the ready handshake and a progress line every 10 s of mission time
+    assert "fleet ready: 4/4" in proc.stderr
+    progress = [ln for ln in proc.stderr.splitlines() if ln.startswith("t = ")]
+    assert len(progress) >= int(sitl["sim_time_s"] // 10), proc.stderr[-3000:]
+
+
+def _first_packet_time_us(tlog: Path, match) -> float | None:
+    log = mavutil.mavlink_connection(str(tlog))
+    while (msg := log.recv_match()) is not None:
+        if match(msg):
+            return msg._timestamp
+    return None
+
+
+@pytest.mark.slow
+def test_no_waypoint_before_every_onboard_is_ready(tmp_path: Path):
+    """Onboard 3 says ready 5 s after the others: it is heard booting, the ground station
+    waits for it, and no way-point (nor ARM) goes to any UAV before it is ready."""
+    mission = "paper-obstacles"
+    off = ["--port-offset", "66"]
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    procs = []
+
+    def start(name, argv):
+        f = open(logs / f"{name}.log", "w")  # noqa: SIM115 - closed with the process
+        procs.append((subprocess.Popen([*CLI, *argv], stdout=f, stderr=subprocess.STDOUT,
+                                       stdin=subprocess.DEVNULL), f))
+        return procs[-1][0]
+
+    try:
+        gcs = start("gcs", ["gcs", "--mission", mission, "--out", str(tmp_path), *off])
+        start("physics", ["physics", "--mission", mission, "--lockstep", *off])
+        for i in range(1, 5):
+            extra = ["--delay-ready-s", "5"] if i == 3 else []
+            start(f"onboard_{i}", ["onboard", "--id", str(i), "--mission", mission, *off,
+                                   *extra])
+        assert gcs.wait(timeout=900) == 0, (logs / "gcs.log").read_text()[-3000:]
+    finally:
+        for p, f in procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+            f.close()
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["completed"] is True, metrics["failure_reason"]
+    tlog = tmp_path / "flight.tlog"
+
+    def beat(i, status):
+        return lambda m: (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == i
+                          and m.get_srcComponent() == 191 and m.system_status == status)
+
+    booting = _first_packet_time_us(tlog, beat(3, mavutil.mavlink.MAV_STATE_BOOT))
+    ready = _first_packet_time_us(tlog, beat(3, mavutil.mavlink.MAV_STATE_STANDBY))
+    first_wp = _first_packet_time_us(
+        tlog, lambda m: m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+        and m.get_srcSystem() == 255)
+    first_cmd = _first_packet_time_us(
+        tlog, lambda m: m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 255)
+    assert booting is not None and ready is not None and first_wp is not None
+    print(f"\nonboard 3 heard booting {ready - booting:.1f} s before it said ready; first "
+          f"way-point {first_wp - ready:.2f} s after")
+    assert ready - booting >= 1.0  # heard booting (beacon at 1 Hz) well before it was ready
+    assert first_wp >= ready and first_cmd >= ready
+    # the event log says what the start waited for, last of all onboard 3
+    events = [json.loads(ln) for ln in (tmp_path / "events.jsonl").read_text().splitlines()]
+    waits = [e["for"] for e in events if e["event"] == "waiting"]
+    assert ["onboard 3"] in waits
+    kinds = [e["event"] for e in events]
+    assert kinds.index("fleet_ready") < kinds.index("first_waypoint") < kinds.index("progress")
+    assert kinds[-1] == "mission_over" and events[-1]["completed"] is True
+
+
+def test_event_tail_reads_whole_lines_only(tmp_path: Path):
+    path = tmp_path / "events.jsonl"
+    log = EventLog(path, clock=lambda: 100.0)
+    tail = EventTail(path)
+    assert list(tail.new()) == []
+    log.write("waiting", **{"for": ["physics"]})
+    with open(path, "a") as f:  # a line half written by a crashing process
+        f.write('{"event": "progr')
+    got = list(tail.new())
+    assert got == [{"event": "waiting", "wall_unix_s": 100.0, "sim_s": None,
+                    "for": ["physics"]}]
+    with open(path, "a") as f:
+        f.write('ess", "t_s": 1.0}\nnot json\n')
+    log.write("mission_over", sim_s=float("nan"), completed=True)
+    got = list(tail.new())
+    assert [e["event"] for e in got] == ["progress", "mission_over"]  # "not json" skipped
+    assert got[1]["sim_s"] is None  # NaN is not JSON: written as null
+    log.close()
+
+
+def test_names_text():
+    assert names_text(["physics", "onboard 1", "onboard 2", "onboard 3", "onboard 7"]) == (
+        "physics, onboards 1-3, 7")
+    assert names_text(["onboard 3"]) == "onboard 3"
+    assert names_text(["physics"]) == "physics"
+    assert names_text([f"onboard {i}" for i in range(32, 0, -1)]) == "onboards 1-32"
+
+
+def test_progress_line_says_when_the_host_cannot_keep_up():
+    lines = []
+    story = StoryTeller(Path("/nonexistent"), speed=1.0, free_running=False,
+                        launched_unix_s=0.0, log=lines.append)
+    ev = {"t_s": 20.0, "goal_distance_m": 50.0, "e_m": 0.05, "speed": 0.62}
+    slow = story._progress_line(ev)
+    assert "x0.62 real time" in slow and "cannot keep up" in slow and "exact" in slow
+    fine = story._progress_line(dict(ev, speed=0.99))
+    assert "cannot keep up" not in fine
+    free = StoryTeller(Path("/nonexistent"), speed=2.0, free_running=True, launched_unix_s=0.0)
+    assert "late commands are counted" in free._progress_line(dict(ev, speed=1.2))
+
+
+def test_outcome_lines(tmp_path: Path):
+    done = {"completed": True, "failure_reason": None, "sim_time_s": 80.5, "e_mean_m": 0.0371,
+            "e_max_m": 0.163, "max_tilt_deg": 19.0}
+    lines = outcome_lines(done, tmp_path)
+    assert lines[0] == (f"COMPLETED in 80.5 s: E_mean 0.037 m, E_max 0.16 m, max tilt 19.0 "
+                        f"deg, run folder {tmp_path}")
+    assert lines[-1] == f"replay: slungload replay {tmp_path}"
+    failed = dict(done, completed=False, sim_time_s=12.25,
+                  failure_reason="tilt 175.0 deg over 30 deg")
+    (tmp_path / "physics_stats.json").write_text(json.dumps(
+        {"free_running": True, "steps": 1000, "n_uavs": 4, "missed": 40}))
+    lines = outcome_lines(failed, tmp_path)
+    assert lines[0].startswith("FAILED at t = 12.2 s: tilt 175.0 deg over 30 deg")
+    assert lines[1] == "free-running: 40 late motor commands of 4000 (1.00 %)"
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["sitl", "--speed", "0"], "--speed = 0 must be > 0"),
+    (["sitl", "--speed", "nan"], "--speed = nan must be > 0"),
+    (["sitl", "--speed", "fast"], "--speed = 'fast' must be a number"),
+    (["sitl", "--lockstep", "--free-running"], "--free-running needs a finite --speed"),
+    (["physics", "--speed", "-1"], "--speed = -1 must be > 0"),
+])
+def test_bad_clock_flags_are_refused_before_anything_starts(argv, needle, tmp_path):
+    proc = subprocess.run([*CLI, *argv, "--port-offset", "71"], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert needle in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "runs").exists()  # nothing was started or written
