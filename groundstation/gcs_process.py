@@ -266,7 +266,7 @@ class GroundStation:
         onboards need it at the next instant: a step ahead, a running clock never finds a
         window short, and in lockstep no onboard waits for the planner). The first sample at or
         after the instant stands for it: in lockstep that is the sample at the instant (the
-        telemetry comes in order on every outer instant); paced, one a few ms late. The newest
+        telemetry comes in order on every outer instant); free-running, one a few ms late. The newest
         sample before the start is kept for instant 0."""
         if not self.flying:
             self._before_start = (t, p)

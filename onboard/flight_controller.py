@@ -54,7 +54,7 @@ class OuterLoop:
         self.mpc = TubeMpc(mpc)
         self._started = False
         # (t_k, V_ref(t_k), u_k), replaced as one tuple: a thread may read it while another
-        # thread's outer step writes it (the paced onboard solves in the background)
+        # thread's outer step writes it (the free-running onboard solves in the background)
         self._ramp: tuple[float, np.ndarray, np.ndarray] = (0.0, np.zeros(2), np.zeros(2))
         self._started_ref = False
         self.reanchor_m_s = reanchor_m_s

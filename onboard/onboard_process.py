@@ -10,7 +10,7 @@ target time; only those addressed to (i, 191) are taken. Before the ground stati
 MISSION_START the UAV holds where it is (the clock does not run in lockstep until it answers).
 In lockstep, at an outer step the process waits (up to ``waypoint_wait_s`` of wall time) for
 the way-point of index k + N - 1 (streamed one step ahead, so normally there) and solves in line,
-so the run matches the in-process one exactly. Otherwise (paced, or a real autopilot) it uses
+so the run matches the in-process one exactly. Otherwise (free-running, or a real autopilot) it uses
 what the buffer holds, answers the inner step of the outer instant with the reference as it
 stands, and hands the solve to a background thread at a lower priority
 (``onboard.outer_worker``): the inner loop answers every later state while the MPC solves, and
@@ -223,7 +223,7 @@ class OnboardNode:
             self._answer(t, s, np.zeros(2), np.zeros(2))
             return
         k_inner = int(round(t / self.inner_dt))
-        # the outer step is due at the first state at or after its instant: paced, an onboard
+        # the outer step is due at the first state at or after its instant: free-running, an onboard
         # that fell behind takes only the newest state and may never see the instant itself
         k = k_inner // self.n_inner
         if k > self._last_outer_k and self.lockstep:

@@ -1,5 +1,5 @@
 """The outer loop (reference layer + tube MPC) in a background thread, for an onboard that runs
-on a clock it does not hold up (paced SITL, a real autopilot).
+on a clock it does not hold up (free-running SITL, a real autopilot).
 
 The inner loop has a deadline every Delta t_inner; the MPC solve takes about a millisecond on its
 own and several when many onboards share a few cores, and all of a fleet's solves fall on the

@@ -147,16 +147,16 @@ def bench_sitl(repeats: int = 3, fleet_sizes: tuple[int, ...] = (4, 16, 32)) -> 
                 factors.setdefault(str(m), []).append(stats["flight_sim_s"]
                                                       / stats["flight_wall_s"])
                 outcomes.setdefault(str(m), []).append(bool(metrics["completed"]))
-        paced = []  # (missed fraction, steps, longest late run, completed, E_mean)
+        free = []  # (missed fraction, steps, longest late run, completed, E_mean)
         for r in range(repeats):
-            out = Path(tmp) / f"paced16_{r}"
+            out = Path(tmp) / f"free16_{r}"
             m16 = run_sitl(_m16_mission(), out, speed=1.0, free_running=True, port_offset=40,
                            log=lambda s: None)
             stats = json.loads((out / "physics_stats.json").read_text())
-            paced.append((stats["missed"] / max(1, stats["steps"] * stats["n_uavs"]),
+            free.append((stats["missed"] / max(1, stats["steps"] * stats["n_uavs"]),
                           stats["steps"], stats["longest_late_steps"], m16["completed"],
                           m16["e_mean_m"]))
-    missed, steps, _, _, e_mean = sorted(paced)[len(paced) // 2]  # the median run
+    missed, steps, _, _, e_mean = sorted(free)[len(free) // 2]  # the median run
     out = {"lockstep_realtime_factor_m": {m: round(statistics.median(f), 2)
                                           for m, f in factors.items()},
            "lockstep_realtime_factors_m": {m: [round(x, 2) for x in f]
@@ -165,10 +165,10 @@ def bench_sitl(repeats: int = 3, fleet_sizes: tuple[int, ...] = (4, 16, 32)) -> 
     if "4" in factors:
         out["lockstep_realtime_factor"] = round(statistics.median(factors["4"]), 1)
     out.update({"free_running_m16_missed_fraction": round(missed, 5),
-                "free_running_m16_missed_fractions": [round(p[0], 5) for p in paced],
+                "free_running_m16_missed_fractions": [round(p[0], 5) for p in free],
                 "free_running_m16_steps": steps,
-                "free_running_m16_longest_late_steps": max(p[2] for p in paced),
-                "free_running_m16_completed": [p[3] for p in paced],
+                "free_running_m16_longest_late_steps": max(p[2] for p in free),
+                "free_running_m16_completed": [p[3] for p in free],
                 "free_running_m16_e_mean_m": round(e_mean, 4)})
     return out
 

@@ -29,7 +29,7 @@ def _throughput_scheduling() -> bool:
     tick. For lockstep SITL onboards: otherwise each ODOMETRY the physics sends preempts the
     physics before it has sent the others, and the M onboards of a step run one after another
     instead of side by side (on this 2-core host the physics' M = 4 sends took 179-214 us of
-    wall time per step, 63-72 us with it; CPU time 52-75 us either way). Not for paced runs or a
+    wall time per step, 63-72 us with it; CPU time 52-75 us either way). Not for free-running runs or a
     real autopilot, where an onboard's latency is what matters. False where not available."""
     if not hasattr(os, "sched_setscheduler"):
         return False

@@ -42,11 +42,11 @@ from vehicle_sim.world import World
 @dataclass
 class PhysicsStats:
     steps: int = 0
-    missed: int = 0  # paced: (UAV, step) pairs whose command came late
+    missed: int = 0  # free-running: (UAV, step) pairs whose command came late
     commands: int = 0
     wall_s: float = 0.0
     flight_wall_s: float = 0.0  # from the first integrated step to the last
-    longest_late_steps: int = 0  # paced: the longest run of late commands of one UAV
+    longest_late_steps: int = 0  # free-running: the longest run of late commands of one UAV
 
 
 class PhysicsNode:
@@ -298,7 +298,7 @@ class PhysicsNode:
             if self.lockstep:
                 self._run_lockstep()
             else:
-                self._run_paced()
+                self._run_free()
         finally:
             self.stats.wall_s = time.perf_counter() - wall0
             if self._all_late_run:
@@ -360,7 +360,7 @@ class PhysicsNode:
             self._receive(min(wall_s - now, 0.005))
         return paused_s
 
-    def _run_paced(self) -> None:
+    def _run_free(self) -> None:
         # the clock starts when every onboard has answered the initial state
         self._publish()
         last_send = time.monotonic()

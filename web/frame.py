@@ -161,6 +161,7 @@ class Frame:
     control_text: str = ""  # the physics' latest answer to a control
     version: int = 0  # changes when the slow parts (paths, way-points, charts) change
     mpc_prediction_ne_m: np.ndarray | None = None  # (M, K, 2) MPC nominal x^, NaN-padded
+    late_commands: int | None = None  # free-running physics: late motor commands so far
 
     @property
     def uav_known(self) -> np.ndarray:

@@ -80,6 +80,8 @@ class Panel:
             ("min UAV separation", _fmt(frame.min_uav_separation_m, "m")),
             ("turbulence W20", w20), ("MPC", mpc_text),
         ]
+        if frame.late_commands is not None:  # only a free-running physics counts them
+            rows.append(("late motor commands", str(frame.late_commands)))
         self.stats_md.content = "\n".join(f"- {k} **{v}**" if k != "sim time"
                                           else f"- sim time {v}" for k, v in rows)
         self.scene_md.content = scene_summary

@@ -6,6 +6,7 @@ at the frame rate; one lock guards both. What is read from which message (slungl
     i.1    LOCAL_POSITION_NED, ATTITUDE_QUATERNION   UAV i position, attitude
     100.1  LOCAL_POSITION_NED                        payload; closes one telemetry instant
     100.1  NAMED_VALUE_FLOAT tens<i>, turb_w20       wire tensions, turbulence W20
+           (free-running: late_cmds)             late motor commands so far
     100.1  PARAM_VALUE TURB_W20, COMMAND_ACK         answers to the view's controls
     i.191  NAMED_VALUE_FLOAT mpc_stat                MPC status of UAV i
     i.191  DEBUG_FLOAT_ARRAY mpc_nom                 MPC nominal prediction of UAV i
@@ -20,6 +21,7 @@ as the run metrics (groundstation.metrics).
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -71,6 +73,7 @@ class LiveState:
         self._hist_tension: list[np.ndarray] = []
         self._last_trail_t = -np.inf
         self._speed_samples: deque[tuple[float, float]] = deque(maxlen=400)
+        self._late: int | None = None  # free-running physics: late motor commands so far
         self._version = 0
         self._cache_version = -1
         self._cache_built = -np.inf
@@ -123,6 +126,8 @@ class LiveState:
                     self._tension[i] = value
             elif name == "turb_w20":
                 self._w20 = value
+            elif name == wire.NAME_LATE_COMMANDS and math.isfinite(value) and value >= 0:
+                self._late = int(value)
         elif comp == wire.COMP_ONBOARD and 1 <= sysid <= m and name == "mpc_stat":
             self._mpc[sysid - 1] = value
 
@@ -240,7 +245,7 @@ class LiveState:
                 reference_ned_m=slow["reference"], trail_ned_m=slow["trail"],
                 history=History(slow["hist_t"], slow["hist_tension"], slow["e_t"], slow["e"]),
                 control_text=self._control, version=self._cache_version,
-                mpc_prediction_ne_m=slow["prediction"])
+                mpc_prediction_ne_m=slow["prediction"], late_commands=self._late)
 
 
 def _ack_text(command: int, result: int) -> str:
