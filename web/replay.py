@@ -18,6 +18,8 @@ from groundstation.metrics import Zone, min_pair_distance_m, zone_clearances_m
 from web.frame import Frame, History, SceneInfo, parse_status
 from web.state import TRAIL_PERIOD_S
 
+TIME_TOL_S = 1e-6  # instants this close are one (telemetry times are whole ms)
+
 
 @dataclass(frozen=True)
 class Recording:
@@ -162,7 +164,10 @@ class Recording:
     # -- frames -----------------------------------------------------------------------------
     def frame_at(self, t_s: float) -> Frame:
         info = self.info
-        j = int(np.clip(np.searchsorted(self.time_s, t_s, side="right") - 1, 0,
+        # the telemetry instant at or before t_s; the times are whole milliseconds held as
+        # floats (15200 ms * 1e-3 = 15.200000000000001), so an instant within TIME_TOL_S of
+        # t_s is t_s's own (the slider's 15.2 s shows the 15.20 s sample, not 15.18 s)
+        j = int(np.clip(np.searchsorted(self.time_s, t_s + TIME_TOL_S, side="right") - 1, 0,
                         len(self.time_s) - 1))
         t = float(self.time_s[j])
         # way-points the UAVs held at t: the ground station sends k + N - 1 at k Delta t

@@ -38,7 +38,7 @@ def _through_the_wire(mav_out, rx, msg):
 @pytest.fixture(scope="module")
 def streamed():
     """paper-obstacles flown in-process, then streamed as the physics and the ground station
-    send it (the payload last in each instant) into a LiveState paced at speed 2."""
+    send it (the payload last in each instant) into a LiveState, as a flight at x2 would."""
     mission = load_mission("paper-obstacles")
     result = run_mission(mission)
     s = result.series
@@ -78,7 +78,7 @@ def streamed():
         if t_ms % dt_ms == 0 and t_ms // dt_ms + n - 1 < len(refs):
             send_waypoint(t_ms // dt_ms + n - 1)
             sent_k.append(t_ms // dt_ms + n - 1)
-        clock.now += 0.01 / 2.0  # paced at x2
+        clock.now += 0.01 / 2.0  # x2: a 10 ms step every 5 ms of wall time
     send(tx.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: completed"), 255, 190)
     return state.snapshot(), result, info, sent_k
 
@@ -190,3 +190,31 @@ def test_mpc_predictions_are_each_uavs_latest():
     np.testing.assert_allclose(pred[0], sent[1], rtol=1e-6)
     np.testing.assert_allclose(pred[2], sent[3], rtol=1e-6)
     assert np.isnan(pred[1]).all() and np.isnan(pred[3]).all()
+
+
+def test_replay_frame_at_a_slider_value_is_that_instant():
+    """The replay slider gives decimal times (15.2 s); the recorded telemetry times are whole
+    milliseconds held as floats (15200 ms * 1e-3 = 15.200000000000001 > 15.2). frame_at must
+    show the instant the slider names, never the sample before it."""
+    from web.replay import Recording
+
+    info = SceneInfo.from_mission(load_mission("klausen-circle"))
+    m = info.n_uavs
+    t_ms = np.arange(0, 40_001, 20)  # 50 Hz for 40 s, as the ground station records it
+    time_s = t_ms * 1e-3
+    n = len(time_s)
+    payload = np.column_stack([time_s, np.zeros(n), np.full(n, -4.0)])
+    uavs = np.repeat(payload[:, None, :], m, axis=1) + [0.0, 0.0, -6.0]
+    rec = Recording(info, time_s, uavs, np.tile([1.0, 0.0, 0.0, 0.0], (n, m, 1)), payload,
+                    np.zeros((n, m)), np.zeros(0), np.zeros((0, m, 2)), np.zeros((0, 2)),
+                    np.zeros(0), np.zeros(0), np.zeros(0), ((0.0, "flying", ""),))
+    wrong = []
+    for k in range(401):  # every value of the 0.1 s slider, as the browser and Python make it
+        for value in (0.1 * k, round(0.1 * k, 1), k / 10):
+            frame = rec.frame_at(value)
+            if round(frame.time_s * 1e3) != 100 * k:
+                wrong.append((value, frame.time_s))
+    assert not wrong, wrong[:10]
+    # between samples it is still the sample at or before the time
+    assert rec.frame_at(15.219).time_s == pytest.approx(15.20)
+    assert rec.frame_at(15.2 - 1e-3).time_s == pytest.approx(15.18)
