@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from groundstation.formation import FormationParams
@@ -23,6 +23,7 @@ def test_paper_defaults():
     assert f.safety_distance_m == pytest.approx(0.41 + 0.001 * math.sqrt(2))
 
 
+@settings(deadline=None)  # a busy host is slow: no time limit per example
 @given(
     n=st.integers(2, 9),
     z=st.tuples(finite, finite),
@@ -37,6 +38,7 @@ def test_waypoints_by_9_equal_the_matrix_of_10(n, z, l_m):
     np.testing.assert_allclose(np.linalg.norm(by_9 - np.asarray(z), axis=1), l_m, atol=1e-9)
 
 
+@settings(deadline=None)  # a busy host is slow: no time limit per example
 @given(
     angles=st.lists(st.floats(0.0, 2 * math.pi), min_size=2, max_size=7),
     l_m=st.floats(0.1, 30.0),

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.formation import FormationParams
@@ -39,6 +39,7 @@ def test_polytope_circumscribes_the_circle_of_radius_d(r):
     assert poly.vertex_radius_m == pytest.approx(D / math.cos(math.pi / r))
 
 
+@settings(deadline=None)  # a busy host is slow: no time limit per example
 @given(
     bearing=st.floats(0.0, 2 * math.pi),
     radius=st.floats(0.0, 30.0),
@@ -54,6 +55,7 @@ def test_outside_any_half_plane_means_outside_the_circle(bearing, radius, r):
         assert rho.max() <= 1e-9
 
 
+@settings(deadline=None)  # a busy host is slow: no time limit per example
 @given(bearing=st.floats(0.0, 2 * math.pi), r=st.integers(3, 40))
 def test_active_edge_is_the_furthest_half_plane(bearing, r):
     poly = ZonePolytope.around(ZONE, D, n_edges=r)
@@ -79,6 +81,7 @@ def test_active_half_planes_per_uav_and_zone():
         assert offsets[i, h] == b
 
 
+@settings(deadline=None)  # a busy host is slow: no time limit per example
 @given(
     z=st.tuples(st.floats(20.0, 60.0), st.floats(25.0, 65.0)),
     l_m=st.floats(3.0, 5.0),

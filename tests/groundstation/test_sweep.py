@@ -268,13 +268,13 @@ def test_an_interrupted_sweep_resumes_without_rerunning_finished_runs(tmp_path):
     cmd = [sys.executable, "-m", "slungload.cli", "sweep", "--grid", str(grid),
            "--seeds", "1", "--workers", "1", "--out", str(out)]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 600  # a wait on a condition: only a failing test waits long
     while not list((out / "runs").glob("*.json")):
         assert proc.poll() is None, proc.stderr.read()
-        assert time.monotonic() < deadline
+        assert time.monotonic() < deadline, "no run finished"
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
     assert "continue with --resume" in err
     assert "done," in err and "running," in err and "failed," in err and "ETA" in err
@@ -282,9 +282,9 @@ def test_an_interrupted_sweep_resumes_without_rerunning_finished_runs(tmp_path):
     assert 1 <= len(before) < 3
     assert not (out / "sweep.md").exists()
     # the same folder without --resume is refused
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 2 and "--resume" in again.stderr
-    resumed = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    resumed = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=900)
     assert resumed.returncode == 0, resumed.stderr
     assert f"{len(before)} already finished, {3 - len(before)} to fly" in resumed.stderr
     after = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in (out / "runs").glob("*.json")}

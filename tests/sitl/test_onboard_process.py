@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import select
 import socket
+import threading
 import time
 
 import numpy as np
@@ -15,11 +17,30 @@ from groundstation.mission import load_mission  # noqa: E402
 from onboard.onboard_process import OnboardNode  # noqa: E402
 from slungload import wire  # noqa: E402
 
+WAIT_S = 60.0  # deadline of every wait below (a busy host is slow, never this slow)
+
+
+def _rx_queue_bytes(port: int) -> int | None:
+    """Bytes queued in the 127.0.0.1 UDP socket bound to ``port`` (Linux /proc/net/udp), None
+    where that cannot be read."""
+    try:
+        with open("/proc/net/udp") as f:
+            lines = f.read().splitlines()[1:]
+    except OSError:
+        return None
+    for line in lines:
+        local, _, _, queues = line.split()[1:5]
+        if local == f"0100007F:{port:04X}":
+            return int(queues.split(":")[1], 16)
+    return None
+
 
 @pytest.fixture()
 def rig():
-    """An armed, started onboard of UAV 1 (paced) with way-points for 20 s, a physics-side
-    socket that receives its motor commands, and a sender of ODOMETRY."""
+    """An armed, started onboard of UAV 1 (free-running: the MPC solves in the background)
+    with way-points for 20 s, a physics-side socket that receives its motor commands, a sender
+    of ODOMETRY that returns once its states are queued at the onboard, and a step on the
+    newest state."""
     mission = load_mission("paper-obstacles")
     physics = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     physics.bind(("127.0.0.1", 0))
@@ -36,31 +57,50 @@ def rig():
     rx = wire.mavlink.MAVLink(None)
 
     def send_state(t: float) -> None:
+        """Send the state of time t; return once it waits in the onboard's socket (loopback
+        UDP is handed over by the kernel, on a busy host not always before send returns).
+        Only the test thread reads that socket, so its queue grows by exactly this datagram."""
         truth = wire.VehicleTruth(t, np.array([0.0, 0.0, -10.0]), np.zeros(3),
                                   np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+        before = _rx_queue_bytes(link.port)
         tx.send(wire.odometry(tx.mav, truth), ("127.0.0.1", link.port))
+        if before is None:  # no /proc/net/udp: wait until the socket is readable at least
+            select.select([link.sock], [], [], WAIT_S)
+            return
+        deadline = time.monotonic() + WAIT_S
+        while (now := _rx_queue_bytes(link.port)) is not None and now <= before:
+            assert time.monotonic() < deadline, "the state never reached the onboard's socket"
+            time.sleep(0.001)
 
-    def commands() -> list[float]:
-        """Times of the motor commands the physics received since the last call."""
+    def poll_newest():
+        """The newest of the states waiting (all of them are read)."""
+        s = node._poll(WAIT_S)
+        assert s is not None
+        return s
+
+    def commands(n: int) -> list[float]:
+        """Times of the motor commands the physics received since the last call: once ``n``
+        have come (or WAIT_S passed), and any others already there."""
         out = []
-        physics.settimeout(0.05)
-        try:
-            while True:
-                for m in rx.parse_buffer(physics.recv(65536)) or []:
-                    if m.get_type() == "HIL_ACTUATOR_CONTROLS":
-                        out.append(m.time_usec * 1e-6)
-        except TimeoutError:
-            pass
-        return out
+        deadline = time.monotonic() + WAIT_S
+        while True:
+            wait_s = deadline - time.monotonic() if len(out) < n else 0.05
+            if wait_s <= 0:
+                return out
+            physics.settimeout(wait_s)
+            try:
+                data = physics.recv(65536)
+            except TimeoutError:
+                return out
+            for m in rx.parse_buffer(data) or []:
+                if m.get_type() == "HIL_ACTUATOR_CONTROLS":
+                    out.append(m.time_usec * 1e-6)
 
     def step_newest() -> None:
-        time.sleep(0.02)  # every datagram sent so far has landed in the socket
-        s = node._poll(0.5)
-        assert s is not None
-        node._step(s)
-        assert node.worker.wait(5.0)  # the outer step (if one was due) solved in the background
+        node._step(poll_newest())
+        assert node.worker.wait(WAIT_S)  # the outer step (if one was due) solved in the background
 
-    yield node, send_state, step_newest, commands
+    yield node, send_state, step_newest, commands, poll_newest
     node.worker.close()
     link.close()
     tx.close()
@@ -68,9 +108,9 @@ def rig():
 
 
 def test_an_outer_instant_the_onboard_never_saw_still_runs_the_mpc(rig):
-    """Paced, an onboard that fell behind takes only the newest state: when the state of the
+    """Free-running, an onboard that fell behind takes only the newest state: when the state of the
     outer instant t = 0.5 s was skipped, the MPC runs at the first state after it."""
-    node, send_state, step_newest, _ = rig
+    node, send_state, step_newest, _, _ = rig
     send_state(0.0)
     step_newest()
     assert node.outer.last.time_s == pytest.approx(0.0)
@@ -86,43 +126,46 @@ def test_an_outer_instant_the_onboard_never_saw_still_runs_the_mpc(rig):
     assert node.outer.last.time_s == pytest.approx(0.51)  # once per instant
 
 
-def test_paced_onboard_answers_the_outer_instant_and_every_state(rig):
-    node, send_state, step_newest, commands = rig
+def test_free_running_onboard_answers_the_outer_instant_and_every_state(rig):
+    node, send_state, step_newest, commands, _ = rig
     times = [0.0, 0.01, 0.02, 0.49, 0.5, 0.51]
     for t in times:
         send_state(t)
         step_newest()
-    assert commands() == pytest.approx(times)
+    assert commands(len(times)) == pytest.approx(times)
     assert node._last_outer_k == 1
 
 
-def test_paced_onboard_answers_states_while_its_mpc_solves(rig):
-    """The solve runs in the background: with a solve made to take 0.3 s, the states of the
-    next inner steps are answered before the solve is done, and its input applies after."""
-    node, send_state, step_newest, commands = rig
+def test_free_running_onboard_answers_states_while_its_mpc_solves(rig):
+    """The solve runs in the background: with a solve held until the test lets it go, the
+    states of the next inner steps are answered before the solve is done, and its input
+    applies after."""
+    node, send_state, step_newest, commands, poll_newest = rig
     send_state(0.0)
     step_newest()
-    commands()
+    assert commands(1) == pytest.approx([0.0])
     solve = node.outer.outer_step
+    release = threading.Event()
 
     def slow_solve(*args):
-        time.sleep(0.3)
+        assert release.wait(WAIT_S), "the test never let the solve finish"
         return solve(*args)
 
     node.outer.outer_step = slow_solve
     ramp_before = node.outer.ramp
     send_state(0.5)  # the outer instant: answered, then the solve starts
-    time.sleep(0.02)
-    node._step(node._poll(0.5))
+    node._step(poll_newest())
     answered_while_busy = []
-    for t in (0.51, 0.52, 0.53):
-        send_state(t)
-        time.sleep(0.02)
-        node._step(node._poll(0.5))
-        answered_while_busy.append(node.worker.busy)
-    assert commands() == pytest.approx([0.5, 0.51, 0.52, 0.53])
-    assert all(answered_while_busy)
-    assert node.outer.ramp is ramp_before  # u_1 not applied yet
-    assert node.worker.wait(5.0)
+    try:
+        for t in (0.51, 0.52, 0.53):
+            send_state(t)
+            node._step(poll_newest())
+            answered_while_busy.append(node.worker.busy)
+        assert commands(4) == pytest.approx([0.5, 0.51, 0.52, 0.53])
+        assert all(answered_while_busy)
+        assert node.outer.ramp is ramp_before  # u_1 not applied yet
+    finally:
+        release.set()
+    assert node.worker.wait(WAIT_S)
     assert node.outer.ramp[0] == pytest.approx(0.5)  # the new ramp starts at its instant
     assert [r.time_s for r in node.worker.results()][-1] == pytest.approx(0.5)

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -15,25 +14,26 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
+from sitl_helpers import alive, events, free_offset, wait_until  # noqa: E402
 
 from groundstation.mission import load_mission, tube_geometry  # noqa: E402
 from groundstation.runner import run_mission  # noqa: E402
 from slungload import wire  # noqa: E402
 
+# every test here runs a whole SITL fleet (seconds to minutes of wall time): slow, and run by
+# default all the same (``-m "not slow"`` leaves them out)
+pytestmark = pytest.mark.slow
+
 CLI = [sys.executable, "-m", "slungload.cli"]
+# Deadlines. Generous: on a busy host the processes compile (warm up) for longer before they
+# say ready, and a lockstep flight never skips a step, it only takes longer. A wait returns as
+# soon as its condition holds.
+READY_S = 600.0  # the fleet from launch to flying
+STOP_S = 120.0  # the launcher notices, stops every process and exits
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie (exited, not yet reaped by its parent) counts as gone
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split()[2] != "Z"
-    except OSError:
-        return False
+def _gone(pids) -> bool:
+    return not any(alive(p) for p in pids)
 
 
 def test_lockstep_sitl_matches_the_in_process_run(tmp_path: Path):
@@ -95,54 +95,53 @@ def test_lockstep_sitl_matches_the_in_process_run(tmp_path: Path):
     assert max(checked) <= extent_m + 1e-4, max(checked)
 
 
-def _start_fleet(out: Path, offset: int) -> subprocess.Popen:
+def _start_fleet(out: Path) -> subprocess.Popen:
+    """paper-obstacles on the default clock (lockstep throttled to the wall clock, x1)."""
     return subprocess.Popen([*CLI, "sitl", "--mission", "paper-obstacles", "--speed", "1",
-                             "--no-web", "--out", str(out), "--port-offset", str(offset)],
+                             "--no-web", "--out", str(out), "--port-offset", str(free_offset())],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_flying(out: Path, proc: subprocess.Popen, timeout_s: float = 120.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        gcs_log = out / "logs" / "gcs.log"
-        if gcs_log.is_file() and "armed and started" in gcs_log.read_text():
-            return json.loads((out / "pids.json").read_text())
+def _wait_flying(out: Path, proc: subprocess.Popen, timeout_s: float = READY_S) -> dict:
+    """The fleet's pids once the UAVs are started and the physics' clock runs."""
+    def flying():
         assert proc.poll() is None, proc.communicate()
-        time.sleep(0.2)
-    raise AssertionError("the fleet never started flying")
+        gcs_log = out / "logs" / "gcs.log"
+        return (gcs_log.is_file() and "armed and started" in gcs_log.read_text()
+                and any(e["event"] == "process_state" and e.get("process") == "physics"
+                        and e.get("state") == "active" for e in events(out)))
+
+    wait_until(flying, timeout_s, "the fleet never started flying", poll_s=0.2)
+    return json.loads((out / "pids.json").read_text())
 
 
 def test_killing_an_onboard_ends_the_fleet_naming_it(tmp_path: Path):
     out = tmp_path / "kill"
-    proc = _start_fleet(out, 21)
+    proc = _start_fleet(out)
     pids = _wait_flying(out, proc)
-    time.sleep(1.5)
     os.kill(pids["onboard 2"], signal.SIGKILL)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=STOP_S)
     assert proc.returncode != 0
     assert "onboard 2" in err and "died" in err
-    time.sleep(0.5)
-    assert not any(_alive(p) for p in pids.values()), "a process was left behind"
+    wait_until(lambda: _gone(pids.values()), STOP_S, "a process was left behind")
 
 
 def test_ctrl_c_stops_every_process(tmp_path: Path):
     out = tmp_path / "int"
-    proc = _start_fleet(out, 31)
+    proc = _start_fleet(out)
     pids = _wait_flying(out, proc)
     proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=60)
+    proc.communicate(timeout=STOP_S)
     assert proc.returncode == 130
-    time.sleep(0.5)
-    assert not any(_alive(p) for p in pids.values()), "a process was left behind"
+    wait_until(lambda: _gone(pids.values()), STOP_S, "a process was left behind")
 
 
 @pytest.mark.parametrize(("standin", "mode"), [("ardupilot", 4), ("px4", 6 << 16)])
 def test_onboards_fly_through_a_stand_in_autopilot(standin, mode, tmp_path: Path):
     out = tmp_path / standin
-    offset = 41 if standin == "ardupilot" else 51
     proc = subprocess.run([*CLI, "sitl", "--mission", "paper-obstacles", "--lockstep",
                            "--no-web", "--json", "--out", str(out), "--port-offset",
-                           str(offset), "--autopilot-standin", standin],
+                           str(free_offset()), "--autopilot-standin", standin],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads(proc.stdout)

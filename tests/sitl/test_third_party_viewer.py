@@ -3,6 +3,7 @@ whole fleet and the payload, at the positions the run recorded (issue 5, item 3)
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -11,11 +12,21 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
+from sitl_helpers import free_offset, wait_until
 
 from groundstation.mission import load_mission, mission_to_toml
+from slungload import wire
+
+pytestmark = pytest.mark.slow  # a SITL fleet and MAVProxy
 
 CLI = [sys.executable, "-m", "slungload.cli"]
-OFFSET = 61
+# Deadlines (a wait returns as soon as its condition holds): the fleet compiles before it says
+# ready, and on a busy host a lockstep flight takes longer than its simulated time.
+SEEN_S = 600.0  # MAVProxy has seen every vehicle and knows where each is
+FLIGHT_S = 900.0
+ANSWER_S = 10.0  # MAVProxy answers a command (asked again after this)
+SET_VEHICLE = re.compile(r"Set vehicle (\d+) ")
 LINE = re.compile(r"LOCAL_POSITION_NED \{time_boot_ms : (\d+), x : ([-\d.e]+), y : ([-\d.e]+), "
                   r"z : ([-\d.e]+)")
 
@@ -30,56 +41,75 @@ def _short_circle(tmp: Path) -> Path:
     return path
 
 
+def _position_of(lines: list[str], start: int, sysid: int) -> tuple | None:
+    """The LOCAL_POSITION_NED MAVProxy printed for vehicle ``sysid`` after line ``start``: a
+    status line that follows a "Set vehicle <sysid>" line with no other vehicle set between.
+    (MAVProxy answers its commands in order, so that status is that vehicle's.)"""
+    current = None
+    for ln in lines[start:]:
+        if (v := SET_VEHICLE.search(ln)) is not None:
+            current = int(v.group(1))
+        elif current == sysid and (m := LINE.search(ln)) is not None:
+            return tuple(float(g) for g in m.groups())
+    return None
+
+
 def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
     mission = _short_circle(tmp_path)
     out = tmp_path / "run"
+    offset = free_offset()
     mavproxy = subprocess.Popen(
         [sys.executable, str(Path(sys.executable).parent / "mavproxy.py"),
-         f"--master=udpin:127.0.0.1:{14550 + OFFSET}", "--nowait",
+         f"--master=udpin:127.0.0.1:{wire.PORT_GCS_FORWARD + offset}", "--nowait",
          f"--logfile={tmp_path / 'mavproxy.tlog'}"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        cwd=tmp_path)
+        cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(iter(mavproxy.stdout.readline, "")),
                               daemon=True)
     reader.start()
     fleet = subprocess.Popen([*CLI, "sitl", "--mission", str(mission), "--speed", "1",
-                              "--no-web", "--out", str(out), "--port-offset", str(OFFSET)],
+                              "--no-web", "--out", str(out), "--port-offset", str(offset)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        deadline = time.monotonic() + SEEN_S
         wanted = {f"Detected vehicle {s}:1 on link" for s in (1, 2, 3, 4, 100)}
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline and not all(
-                any(w in ln for ln in lines) for w in wanted):
-            time.sleep(0.2)
-        assert all(any(w in ln for ln in lines) for w in wanted), "".join(lines)[-2000:]
-        # ask MAVProxy, vehicle by vehicle, for the position it holds
+
+        def seen_all():
+            assert fleet.poll() is None, fleet.communicate()[1][-3000:]
+            return all(any(w in ln for ln in lines) for w in wanted)
+
+        wait_until(seen_all, SEEN_S, lambda: "MAVProxy did not see every vehicle:\n"
+                   + "".join(lines)[-2000:], poll_s=0.2)
+        # ask MAVProxy, vehicle by vehicle, for the position it holds; one question at a time,
+        # each waited for (asked again if MAVProxy holds no position of that vehicle yet)
         reports: dict[int, tuple] = {}
-        while time.monotonic() < deadline and len(reports) < 5:
+        while len(reports) < 5:
+            assert time.monotonic() < deadline, "".join(lines)[-2000:]
             for sysid in (1, 2, 3, 4, 100):
                 if sysid in reports:
                     continue
                 start = len(lines)
                 mavproxy.stdin.write(f"vehicle {sysid}\nstatus LOCAL_POSITION_NED\n")
                 mavproxy.stdin.flush()
-                time.sleep(0.5)
-                for ln in lines[start:]:
-                    if (m := LINE.search(ln)) and f"Set vehicle {sysid} " in "".join(
-                            lines[start:]):
-                        reports[sysid] = tuple(float(g) for g in m.groups())
-        assert len(reports) == 5, "".join(lines)[-2000:]
-        fleet.communicate(timeout=120)
+                try:
+                    reports[sysid] = wait_until(lambda s=start, i=sysid: _position_of(lines, s, i),
+                                                ANSWER_S, "no answer", poll_s=0.05)
+                except AssertionError:
+                    continue  # asked again, after the other vehicles
+        fleet.communicate(timeout=FLIGHT_S)
         assert fleet.returncode == 0
     finally:
-        mavproxy.stdin.write("exit\n")
-        mavproxy.stdin.flush()
         try:
-            mavproxy.wait(timeout=10)
-        except subprocess.TimeoutExpired:
+            mavproxy.stdin.write("exit\n")
+            mavproxy.stdin.flush()
+            mavproxy.wait(timeout=30)
+        except (OSError, subprocess.TimeoutExpired):
             mavproxy.kill()
+            mavproxy.wait()
         if fleet.poll() is None:
-            fleet.terminate()
-            fleet.wait(timeout=10)
+            fleet.terminate()  # the launcher stops every process it started
+            fleet.wait(timeout=120)
     # the positions MAVProxy reported are the ones the run recorded at those instants
     with np.load(out / "timeseries.npz") as ts:
         t_ms = np.round(ts["time_s"] * 1e3).astype(int)

@@ -21,7 +21,7 @@ from vehicle_sim.physics_process import PhysicsNode  # noqa: E402
 def _sink() -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
-    s.settimeout(2.0)
+    s.settimeout(60.0)  # a deadline for what was sent: recv returns as soon as it is there
     return s
 
 
@@ -39,7 +39,7 @@ def test_queued_messages_travel_as_one_datagram_and_parse_back_in_order(tmp_path
     msgs = rx.parse_buffer(data)
     assert [m.get_srcSystem() for m in msgs] == list(range(1, 9))
     assert [m.x for m in msgs] == [float(i) for i in range(1, 9)]
-    sink.settimeout(0.2)
+    sink.settimeout(0.2)  # (a busy host can only make this pass, never fail)
     with pytest.raises(TimeoutError):  # nothing else was sent: one datagram in all
         sink.recv(65536)
     link.close()
@@ -89,7 +89,7 @@ def test_the_physics_command_refuses_a_telemetry_rate_naming_it_and_the_allowed_
 
     out = subprocess.run([sys.executable, "-m", "slungload.cli", "physics", "--telemetry-hz",
                           "30", "--port-offset", "91"], capture_output=True, text=True,
-                         timeout=60)
+                         timeout=300)
     assert out.returncode == 2
     assert "telemetry_hz = 30 must divide the inner rate 100 Hz" in out.stderr
     assert "100, 50, 20, 10 Hz" in out.stderr
@@ -103,17 +103,18 @@ def test_the_gcs_sees_telemetry_at_the_telemetry_rate_and_at_every_outer_instant
                        gcs_addr=gcs.getsockname(), telemetry_hz=20.0)
     rx = wire.mavlink.MAVLink(None)
     payload_times_ms = []
-    for k in range(101):  # 1 s of inner steps, published as the paced loop does
+    gcs.settimeout(60.0)  # a deadline: each step's datagrams are waited for, up to the fence
+    for k in range(101):  # 1 s of inner steps, each published as the physics' loops do
         node._k = k
         node._publish()
-        gcs.settimeout(0.0)
-        try:
-            while True:
-                for m in rx.parse_buffer(gcs.recv(65536)) or []:
-                    if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 100:
-                        payload_times_ms.append((k, m.time_boot_ms))
-        except BlockingIOError:
-            pass
+        # a fence from the same socket after the step's datagrams: what came before it is the
+        # step's (whether or not the kernel had delivered them when the send returned)
+        fence = f"fence {k}".encode()
+        link.send_raw(fence, gcs.getsockname(), log=False)
+        while (data := gcs.recv(65536)) != fence:
+            for m in rx.parse_buffer(data) or []:
+                if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 100:
+                    payload_times_ms.append((k, m.time_boot_ms))
     link.close()
     assert [k for k, _ in payload_times_ms] == list(range(0, 101, 5))  # 20 Hz of 100 Hz
     assert {0, 50, 100} <= {k for k, _ in payload_times_ms}  # the outer instants (0.5 s)

@@ -16,6 +16,10 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--disable-gpu",
                  "--disable-background-networking"]
 PY = sys.executable
+# Deadlines of the waits below. Generous: a busy host (two cores shared with other test runs)
+# can take seconds to render a page or answer a click, and a wait returns as soon as its
+# condition holds, so only a failing test waits this long.
+PAGE_S = 60.0
 
 
 def page_text(page) -> str:
@@ -37,8 +41,29 @@ def wait_for_text(page, pattern: str, timeout_s: float, *, also=None) -> re.Matc
                          f"{text[:1500]}")
 
 
+def wait_until(condition, timeout_s: float, what, *, poll_s: float = 0.1):
+    """Poll ``condition()`` until it returns something truthy (returned) or ``timeout_s``
+    passes: AssertionError saying ``what`` (a text, or a function giving it then)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if result := condition():
+            return result
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"{what() if callable(what) else what} (waited {timeout_s} s)")
+        time.sleep(poll_s)
+
+
 def sim_time_s(page) -> float:
-    return float(wait_for_text(page, r"sim time ([0-9.]+) s", 10.0).group(1))
+    return float(wait_for_text(page, r"sim time ([0-9.]+) s", PAGE_S).group(1))
+
+
+def wait_for_sim_time_after(page, t_s: float, timeout_s: float = PAGE_S) -> float:
+    """The panel's simulation time once it shows more than ``t_s``."""
+    def later():
+        t = float(wait_for_text(page, r"sim time ([0-9.]+) s", timeout_s).group(1))
+        return t if t > t_s else None
+
+    return wait_until(later, timeout_s, f"the panel's sim time never passed {t_s} s")
 
 
 def scene_tree(page) -> dict:
@@ -90,7 +115,7 @@ def close_notifications(page) -> None:
     notes = page.locator(".mantine-Notification-root")
     for button in page.locator(".mantine-Notification-closeButton").all():
         button.click()
-    deadline = time.monotonic() + 3.0
+    deadline = time.monotonic() + PAGE_S
     while notes.count() and time.monotonic() < deadline:  # they fade out
         time.sleep(0.05)
 
@@ -160,7 +185,7 @@ def start_web(argv: list[str], log_path: Path) -> tuple[Proc, str]:
     """``python -m web.cli ARGV`` on a free web port; returns (process, URL)."""
     p = Proc([PY, "-m", "web.cli", *argv, "--port", "0"], log_path)
     try:
-        url = p.wait_line("web view: ", 60.0).split()[-1]
+        url = p.wait_line("web view: ", 300.0).split()[-1]
     except AssertionError:
         p.stop()
         raise

@@ -1,13 +1,17 @@
-"""Pause and resume from the page reach a paced physics process (it answers before any onboard
-has started, so no fleet is needed)."""
+"""Pause and resume from the page reach the physics process, on its default clock (lockstep
+throttled to the wall clock, x1). It answers them before any onboard has started, so no fleet is
+needed."""
 
 from __future__ import annotations
 
 import re
 
-from browser_helpers import PY, Proc, free_offset, start_web, wait_for_text
+import pytest
+from browser_helpers import PAGE_S, PY, Proc, free_offset, start_web, wait_for_text
 
 from slungload import wire
+
+pytestmark = pytest.mark.slow
 
 
 def test_pause_and_resume_reach_the_physics(browser, tmp_path):
@@ -17,17 +21,20 @@ def test_pause_and_resume_reach_the_physics(browser, tmp_path):
                     "--port-offset", str(off), "--speed", "1"], tmp_path / "physics.log")
     web = page = None
     try:
-        physics.wait_stderr("paced x1", 60.0)
+        # it compiles (and answers nothing but its boot heartbeat) before it says ready
+        physics.wait_stderr("lockstep x1, port", 300.0)
+        physics.wait_stderr("; ready", 300.0)
         web, url = start_web(["web", "--listen", f"127.0.0.1:{wire.PORT_GCS_FORWARD + off}",
                               "--physics", f"127.0.0.1:{ports.physics}",
                               "--mission", "klausen-circle"], tmp_path / "web.log")
         page = browser.new_page(viewport={"width": 1400, "height": 860})
         page.goto(url)
-        wait_for_text(page, "mission state:", 30.0)
+        wait_for_text(page, "mission state:", PAGE_S)
         page.get_by_role("button", name="Pause").click()
-        wait_for_text(page, r"physics: pause/resume accepted", 10.0)
+        wait_for_text(page, r"physics: pause/resume accepted", PAGE_S)
+        physics.wait_stderr("paused", PAGE_S)
         page.get_by_role("button", name="Resume").click()  # the button now offers to resume
-        physics.wait_stderr("resumed", 10.0)
+        physics.wait_stderr("resumed", PAGE_S)
     finally:
         if page is not None:
             page.close()

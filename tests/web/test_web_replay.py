@@ -10,18 +10,23 @@ import time
 import numpy as np
 import pytest
 from browser_helpers import (
+    PAGE_S,
     checkbox,
     click_slider,
     node_position,
     page_text,
     sim_time_s,
     start_web,
+    wait_for_sim_time_after,
     wait_for_text,
+    wait_until,
 )
 
 from groundstation.run_folder import load_series
 from vehicle_sim.frames import ned_to_enu
 from web.replay import Recording
+
+pytestmark = pytest.mark.slow  # a SITL flight watched in the browser
 
 
 @pytest.fixture(scope="module")
@@ -30,16 +35,30 @@ def replay_page(browser, flight):
     page = browser.new_page(viewport={"width": 1400, "height": 860})
     try:
         page.goto(url)
-        wait_for_text(page, r"mission state: \w+", 30.0)
+        wait_for_text(page, r"mission state: \w+", PAGE_S)
         yield page
     finally:
         page.close()
         web.stop()
 
 
+def _index_at(series: dict, t_s: float) -> int:
+    """The recorded instant a time picked on the slider names (to the millisecond)."""
+    return int(np.searchsorted(series["time_s"], t_s + 1e-6, side="right") - 1)
+
+
 def _payload_at(series: dict, t_s: float) -> np.ndarray:
-    j = int(np.searchsorted(series["time_s"], t_s + 1e-9, side="right") - 1)
-    return ned_to_enu(series["payload_position_ned_m"][j])
+    return ned_to_enu(series["payload_position_ned_m"][_index_at(series, t_s)])
+
+
+def _set_time(page, series: dict, fraction: float) -> float:
+    """Click the time slider at ``fraction``; wait until the panel shows the recorded instant
+    the slider's value names (shown to 0.01 s); returns the slider's value."""
+    t_set = click_slider(page, "Time (s)", fraction)
+    shown = series["time_s"][_index_at(series, t_set)]
+    assert abs(shown - t_set) < 0.05, (t_set, shown)  # 50 Hz telemetry: a sample every 0.02 s
+    wait_for_text(page, rf"sim time {re.escape(f'{shown:.2f}')} s", PAGE_S)
+    return t_set
 
 
 def test_replay_opens_on_the_final_frame(flight, replay_page):
@@ -59,32 +78,77 @@ def test_time_slider_moves_the_scene(flight, replay_page):
     series, _ = load_series(flight.run)
     page = replay_page
     before = np.array(node_position(page, "/payload"))
-    t_set = click_slider(page, "Time (s)", 0.3)
+    t_set = _set_time(page, series, 0.3)
     assert 0.2 * series["time_s"][-1] < t_set < 0.4 * series["time_s"][-1]
-    wait_for_text(page, rf"sim time {t_set:.2f} s", 10.0)
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:  # the pose lands with the next rendered frame
-        pos = np.array(node_position(page, "/payload"))
-        if np.allclose(pos, _payload_at(series, t_set), atol=1e-3):
-            break
-        time.sleep(0.1)
-    assert np.allclose(pos, _payload_at(series, t_set), atol=1e-3), (pos, t_set)
+    want = _payload_at(series, t_set)
+    wait_until(lambda: np.allclose(node_position(page, "/payload"), want, atol=1e-3), PAGE_S,
+               lambda: f"the payload is at {node_position(page, '/payload')}, not at {want} "
+                       f"(t = {t_set} s)")  # the pose lands with the next rendered frame
+    pos = np.array(node_position(page, "/payload"))
+    assert np.allclose(pos, want, atol=1e-3), (pos, t_set)
     assert np.linalg.norm(pos - before) > 1.0  # the payload has moved back along its path
     assert "mission state: flying" in page_text(page)
     uav1 = np.array(node_position(page, "/fleet/uav1"))
-    j = int(np.searchsorted(series["time_s"], t_set + 1e-9, side="right") - 1)
+    j = _index_at(series, t_set)
     assert np.allclose(uav1, ned_to_enu(series["uav_position_ned_m"][j, 0]), atol=1e-3)
 
 
-def test_play_advances_the_replay(replay_page):
+def test_play_advances_the_replay(flight, replay_page):
+    """Play advances the replay at real time: the time shown moves on, never faster than the
+    wall clock (the page shows it a frame or so late, so only by less), nor much slower."""
     page = replay_page
+    series, _ = load_series(flight.run)
+    _set_time(page, series, 0.2)  # far from the end, where it would loop back to the start
     t0 = sim_time_s(page)
+    wall0 = time.monotonic()
     checkbox(page, "Play").click()
-    time.sleep(1.5)
-    t1 = sim_time_s(page)
-    checkbox(page, "Play").click()
+    try:
+        t1 = wait_for_sim_time_after(page, t0 + 1.0)
+        wall1 = time.monotonic()
+    finally:
+        checkbox(page, "Play").click()
     assert not checkbox(page, "Play").is_checked()
-    assert 0.5 < t1 - t0 < 5.0, (t0, t1)
+    # never ahead of the wall clock (+ 0.1 s: t0 is the sample at or before the slider's value,
+    # shown to 0.01 s) ...
+    assert 1.0 < t1 - t0 <= wall1 - wall0 + 0.1, (t0, t1, wall1 - wall0)
+    # ... and not far behind it: 1 s of replay took no more than 3 s of wall time, give or take
+    # what a busy host adds before the page shows it
+    assert wall1 - wall0 <= 3.0 * (t1 - t0) + 6.0, (t0, t1, wall1 - wall0)
+
+
+_CAMERA_VIEW = """() => {
+    const m = window.__viserMutable, cam = m.camera;
+    const ref = m.nodeRefFromName["/payload"], load = ref && (ref.current ?? ref);
+    if (!load || !load.matrixWorld) return null;
+    cam.updateMatrixWorld(); load.updateMatrixWorld();
+    const c = cam.matrixWorld.elements, p = load.matrixWorld.elements;
+    return {position: cam.position.toArray(), at: [c[12], c[13], c[14]],
+            forward: [-c[8], -c[9], -c[10]], payload: [p[12], p[13], p[14]]};
+}"""
+
+
+def _camera_on_payload(page, series: dict, t_s: float) -> np.ndarray:
+    """The browser camera's position once it looks at the payload drawn where the recording
+    has it at ``t_s``, and has stood still between two looks (the follow camera's messages
+    land with the frames after the one that moved the payload)."""
+    want = _payload_at(series, t_s)
+    last: dict = {}
+
+    def following():
+        view = page.evaluate(_CAMERA_VIEW)
+        if view is None or not np.allclose(node_position(page, "/payload"), want, atol=1e-3):
+            return None
+        to_load = np.subtract(view["payload"], view["at"])
+        cos = np.dot(view["forward"], to_load) / (np.linalg.norm(view["forward"])
+                                                 * np.linalg.norm(to_load))
+        pos = np.array(view["position"])
+        steady = "pos" in last and np.allclose(pos, last["pos"], atol=1e-6)
+        last.update(pos=pos, cos=cos)
+        return (pos,) if steady and cos > np.cos(np.radians(0.5)) else None
+
+    (pos,) = wait_until(following, PAGE_S, lambda: f"the camera does not look at the payload at "
+                                                 f"t = {t_s} s: {last}", poll_s=0.3)
+    return pos
 
 
 def test_follow_camera_keeps_the_payload_in_view(flight, replay_page):
@@ -94,11 +158,8 @@ def test_follow_camera_keeps_the_payload_in_view(flight, replay_page):
     try:
         pairs = []
         for fraction in (0.5, 0.8):
-            t_set = click_slider(page, "Time (s)", fraction)
-            wait_for_text(page, rf"sim time {t_set:.2f} s", 10.0)
-            time.sleep(1.0)  # camera messages land with the next frames
-            cam = page.evaluate("() => window.__viserMutable.camera.position.toArray()")
-            pairs.append((np.array(cam), _payload_at(series, t_set)))
+            t_set = _set_time(page, series, fraction)
+            pairs.append((_camera_on_payload(page, series, t_set), _payload_at(series, t_set)))
     finally:
         checkbox(page, "Follow payload").click()
     (cam_a, load_a), (cam_b, load_b) = pairs

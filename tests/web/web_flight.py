@@ -14,6 +14,7 @@ from types import SimpleNamespace
 
 import numpy as np
 from browser_helpers import (
+    PAGE_S,
     PY,
     Proc,
     canvas_screenshot,
@@ -24,6 +25,7 @@ from browser_helpers import (
     scene_tree,
     sim_time_s,
     start_web,
+    wait_for_sim_time_after,
     wait_for_text,
 )
 
@@ -31,9 +33,15 @@ from groundstation.mission import load_mission, mission_to_toml
 from slungload import wire
 
 MISSION = "klausen-circle"
-# Paced, not lockstep: the page is clicked while the UAVs fly, and a lockstep flight of this
-# mission (~50 s simulated) can end in 5 s of wall time, before the clicks are done.
+# Lockstep throttled to twice the wall clock (the physics' default clock, --speed 2; the
+# onboards in lockstep too): the page is clicked while the UAVs fly, and a flight as fast as
+# possible (--lockstep) of this mission (~50 s simulated) can end in 5 s of wall time, before
+# the clicks are done. A busy host only slows the flight down; nothing here assumes its speed.
 SPEED = 2.0
+CONTROL_S = 60.0  # deadline for an answer of the physics to a control of the page
+# deadline for the whole flight: ~50 s simulated at x2, or slower on a busy host (lockstep
+# never skips a step: a slow host makes a slow flight)
+FLIGHT_S = 600.0
 CLI = [PY, "-m", "slungload.cli"]
 
 
@@ -43,7 +51,7 @@ def _read_w20(physics_port: int) -> float:
     try:
         req = link.mav.param_request_read_encode(wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT,
                                                  wire.PARAM_TURBULENCE.encode(), -1)
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + CONTROL_S
         while time.monotonic() < deadline:
             link.send(req, (wire.HOST, physics_port))
             for msg, _, _ in link.poll(0.3):
@@ -85,30 +93,33 @@ def fly_and_watch(browser, run):
         procs.append(web)
         page = browser.new_page(viewport={"width": 1400, "height": 860})
         page.goto(url)
-        obs.states.append(wait_for_text(page, r"mission state: ([^\n]+)", 30.0).group(1))
+        obs.states.append(wait_for_text(page, r"mission state: ([^\n]+)", PAGE_S).group(1))
         gcs = Proc([*CLI, "gcs", *common, "--out", str(run), "--forward",
                     f"127.0.0.1:{listen}"], logs / "gcs.log")
         procs.append(gcs)
-        obs.states.append(wait_for_text(page, r"mission state: (waiting)", 60.0).group(1))
+        obs.states.append(wait_for_text(page, r"mission state: (waiting)", 300.0).group(1))
         physics = Proc([*CLI, "physics", *common, "--speed", str(SPEED)],
                        logs / "physics.log")
         procs.append(physics)
         for i in range(1, m + 1):
-            procs.append(Proc([*CLI, "onboard", "--id", str(i), "--paced", *common],
+            procs.append(Proc([*CLI, "onboard", "--id", str(i), *common],
                               logs / f"onboard_{i}.log"))
-        obs.states.append(wait_for_text(page, r"mission state: (flying)", 90.0).group(1))
+        # every process compiles before it says ready, then the ground station starts
+        obs.states.append(wait_for_text(page, r"mission state: (flying)", 300.0).group(1))
 
         # turbulence: drive the slider in the page, then ask the physics
         obs.slider_value = click_slider(page, "Turbulence W20", 0.6)
         obs.page_w20 = float(wait_for_text(
-            page, rf"physics: turbulence W20 = ({obs.slider_value:g}) m/s", 10.0).group(1))
+            page, rf"physics: turbulence W20 = ({obs.slider_value:g}) m/s", CONTROL_S).group(1))
         obs.physics_w20 = _read_w20(ports.physics)
         page.get_by_role("button", name="Trigger gust").click()
-        obs.gust_text = wait_for_text(page, r"physics: gust \w+", 10.0).group(0)
+        obs.gust_text = wait_for_text(page, r"physics: gust \w+", CONTROL_S).group(0)
 
+        # the panel's simulation time advances (however fast this host flies it)
         obs.sim_a = sim_time_s(page)
-        time.sleep(1.5)
-        obs.sim_b = sim_time_s(page)
+        obs.sim_b = wait_for_sim_time_after(page, obs.sim_a, CONTROL_S)
+        # the measured speed needs 0.5 s of wall time between two telemetry samples
+        wait_for_text(page, r"speed \(sim s per wall s\) x[0-9.]+", CONTROL_S)
         obs.tree = scene_tree(page)
         obs.uav_positions = [node_position(page, f"/fleet/uav{i}") for i in range(1, m + 1)]
         obs.payload_position = node_position(page, "/payload")
@@ -116,10 +127,10 @@ def fly_and_watch(browser, run):
         obs.canvas = _canvas_stats(canvas_screenshot(page))
         page.screenshot(path=str(run / "web_view.png"))
 
-        gcs.proc.wait(timeout=120)
+        gcs.proc.wait(timeout=FLIGHT_S)
         obs.gcs_code = gcs.proc.returncode
         obs.states.append(wait_for_text(page, r"mission state: (completed|failed)",
-                                        20.0).group(1))
+                                        CONTROL_S).group(1))
         obs.final_text = page_text(page)
     finally:
         if page is not None:
