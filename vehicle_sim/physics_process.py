@@ -308,8 +308,9 @@ class PhysicsNode:
         return self.stats
 
     def _run_lockstep(self) -> None:
-        throttled = math.isfinite(self.speed)
-        flight0 = 0.0
+        throttle = (ThrottleSchedule(self.dt / self.speed) if math.isfinite(self.speed)
+                    else None)
+        flight0 = 0.0  # wall time of step 0
         while not self.stopped and self.world.time_s < self.max_time_s:
             t = self._step_t = self._k * self.dt
             self._answered = {i for i in range(self.m) if abs(self._cmd_time[i] - t) < 1e-7}
@@ -322,16 +323,20 @@ class PhysicsNode:
                     last_send = time.monotonic()
             if self.stopped:
                 break
-            if throttled and self._k > 0:
+            if throttle is not None and self._k > 0:
                 # never ahead of the wall clock x speed; a paused clock stands (the time it
-                # stood is taken out of the schedule)
-                flight0 += self._hold_until(flight0 + self._k * self.dt / self.speed)
+                # stood is taken out of the schedule and of the flight's wall time)
+                paused = self._hold_until(throttle.due(self._k, time.perf_counter()))
+                throttle.stood(paused)
+                flight0 += paused
             if self.stopped:
                 break
             if self.standin is not None:
                 self._standin_motors()
             if self._k == 0:
                 flight0 = time.perf_counter()
+                if throttle is not None:
+                    throttle.start(flight0)
             self.world.step(self._cmd, self.dt)
             self._k += 1
             self.stats.steps += 1
@@ -404,6 +409,37 @@ class PhysicsNode:
 
 
 WORLD_CONTROL = ("PARAM_SET", "PARAM_REQUEST_READ", "COMMAND_LONG")
+# throttled lockstep: at most this much wall time of being behind the schedule is caught up by
+# running faster than the speed asked (after a longer stall the schedule moves on instead)
+CATCH_UP_S = 0.1
+
+
+@dataclass
+class ThrottleSchedule:
+    """When throttled lockstep may integrate step k (wall times in s, perf_counter's clock):
+    not before origin + k step_s (step_s = Delta t_inner / speed), so the flight is never
+    ahead of the wall clock x speed. A host that fell behind by at most ``catch_up_s`` catches
+    up; one that stalled longer does not race through the missed time: the schedule moves on
+    from now."""
+
+    step_s: float
+    catch_up_s: float = CATCH_UP_S
+    origin_s: float = 0.0
+
+    def start(self, now_s: float) -> None:
+        """Step 0 is integrated now."""
+        self.origin_s = now_s
+
+    def due(self, k: int, now_s: float) -> float:
+        due = self.origin_s + k * self.step_s
+        if now_s - due > self.catch_up_s:
+            self.origin_s += now_s - due
+            due = now_s
+        return due
+
+    def stood(self, seconds: float) -> None:
+        """The clock stood (paused) this long: the schedule moves by as much."""
+        self.origin_s += seconds
 
 
 def warm_up_step_path(world: World, motor_commands: np.ndarray, standin_loops=None) -> None:

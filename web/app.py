@@ -64,7 +64,7 @@ class FleetView:
         """Pause/resume, turbulence W20 and gust, sent to the physics through ``listener``."""
         gui = self.server.gui
         with gui.add_folder("Disturb the formation"):
-            self.pause_button = gui.add_button("Pause", hint="paced mode only")
+            self.pause_button = gui.add_button("Pause", hint="stands the clock (not with --lockstep, as fast as possible)")
             self.w20 = gui.add_slider("Turbulence W20", 0.0, 15.0, 0.5,
                                       float(np.clip(initial_w20_m_s, 0.0, 15.0)),
                                       hint="Von Karman W20 (m/s), sent as PARAM_SET TURB_W20")

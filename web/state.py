@@ -251,5 +251,5 @@ class LiveState:
 def _ack_text(command: int, result: int) -> str:
     what = {wire.CMD_TRIGGER_GUST: "gust", mavlink.MAV_CMD_DO_PAUSE_CONTINUE: "pause/resume"}
     res = {mavlink.MAV_RESULT_ACCEPTED: "accepted", mavlink.MAV_RESULT_DENIED: "denied",
-           mavlink.MAV_RESULT_UNSUPPORTED: "unsupported (lockstep?)"}
+           mavlink.MAV_RESULT_UNSUPPORTED: "unsupported (--lockstep runs as fast as possible)"}
     return f"physics: {what.get(command, f'command {command}')} {res.get(result, result)}"

@@ -18,6 +18,7 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
+from sitl_helpers import free_offset  # noqa: E402  (tests/sitl, on the test path)
 
 from groundstation.event_log import EventLog, EventTail, names_text  # noqa: E402
 from groundstation.mission import load_mission  # noqa: E402
@@ -46,7 +47,8 @@ def test_default_clock_from_a_cold_cache_on_a_busy_host(tmp_path: Path, two_cpu_
     out = tmp_path / "run"
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
     proc = subprocess.run([*CLI, "sitl", "--no-web", "--json", "--out", str(out),
-                           "--port-offset", "61"], capture_output=True, text=True, env=env,
+                           "--port-offset", str(free_offset())], capture_output=True, text=True,
+                          env=env,
                           timeout=1500)
     assert proc.returncode == 0, proc.stderr[-4000:]
     sitl = json.loads(proc.stdout)  # --json: stdout is one JSON object, nothing else
@@ -83,7 +85,7 @@ def test_no_waypoint_before_every_onboard_is_ready(tmp_path: Path):
     """Onboard 3 says ready 5 s after the others: it is heard booting, the ground station
     waits for it, and no way-point (nor ARM) goes to any UAV before it is ready."""
     mission = "paper-obstacles"
-    off = ["--port-offset", "66"]
+    off = ["--port-offset", str(free_offset())]
     logs = tmp_path / "logs"
     logs.mkdir()
     procs = []
@@ -202,9 +204,23 @@ def test_outcome_lines(tmp_path: Path):
     (["physics", "--speed", "-1"], "--speed = -1 must be > 0"),
 ])
 def test_bad_clock_flags_are_refused_before_anything_starts(argv, needle, tmp_path):
-    proc = subprocess.run([*CLI, *argv, "--port-offset", "71"], capture_output=True, text=True,
+    proc = subprocess.run([*CLI, *argv, "--port-offset", str(free_offset())],
+                          capture_output=True, text=True,
                           timeout=120, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert needle in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "runs").exists()  # nothing was started or written
+
+
+def test_throttle_never_runs_ahead_and_does_not_race_after_a_stall():
+    from vehicle_sim.physics_process import ThrottleSchedule
+
+    sch = ThrottleSchedule(step_s=0.01, catch_up_s=0.1)
+    sch.start(100.0)
+    assert sch.due(1, 100.002) == 100.01  # early: wait for the wall clock
+    assert sch.due(2, 100.05) == 100.02  # 30 ms behind: caught up (runs faster for a moment)
+    assert sch.due(3, 101.0) == 101.0  # stalled ~1 s: no race, the schedule moves on
+    assert abs(sch.due(4, 101.0) - 101.01) < 1e-12  # and then x1 again from there
+    sch.stood(5.0)  # paused 5 s
+    assert abs(sch.due(5, 106.0) - 106.02) < 1e-12

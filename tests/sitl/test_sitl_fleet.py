@@ -39,7 +39,8 @@ def _gone(pids) -> bool:
 def test_lockstep_sitl_matches_the_in_process_run(tmp_path: Path):
     out = tmp_path / "sitl"
     proc = subprocess.run([*CLI, "sitl", "--mission", "paper-obstacles", "--lockstep",
-                           "--no-web", "--json", "--out", str(out), "--port-offset", "11"],
+                           "--no-web", "--json", "--out", str(out), "--port-offset",
+                           str(free_offset())],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     sitl = json.loads(proc.stdout)
