@@ -12,8 +12,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from vehicle_sim.frames import tilt_rad
-from vehicle_sim.validation import check_range
+from common.frames import tilt_rad
+from common.validation import check_range
 
 METRIC_KEYS = (
     "completed",

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vehicle_sim.validation import check_positive, check_range, check_vector
+from common.validation import check_positive, check_range, check_vector
 
 
 @dataclass(frozen=True)

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from vehicle_sim.frames import quat_to_rotation
-from vehicle_sim.params import GRAVITY_M_S2, VehicleParams
-from vehicle_sim.validation import check_positive, check_range
+from common.airframe import GRAVITY_M_S2, VehicleParams
+from common.frames import quat_to_rotation
+from common.validation import check_positive, check_range
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ mission="${1:-paper-obstacles}"
 out="${2:-runs/by-hand-$(date +%Y%m%d-%H%M%S)}"
 physics_host="${PHYSICS_HOST:-127.0.0.1}"
 gcs_host="${GCS_HOST:-127.0.0.1}"
-n=$(slungload missions >/dev/null && python -c "from groundstation.mission import load_mission as l; print(l('$mission').world.n_uavs)")
+n=$(slungload missions >/dev/null && python -c "from slungload.mission import load_mission as l; print(l('$mission').world.n_uavs)")
 pids=()
 trap 'kill "${pids[@]}" 2>/dev/null; wait' EXIT INT TERM
 slungload physics --mission "$mission" --gcs "$gcs_host:14650" & pids+=($!)

@@ -3,4 +3,6 @@
 source "$(dirname "${BASH_SOURCE[0]}")/_venv.sh"
 echo "ruff check" >&2
 ruff check .
+echo "lint-imports (the layers)" >&2
+lint-imports
 exec python -m pytest "$@"

@@ -24,8 +24,8 @@ def bench_physics() -> dict:
 
 def planner_step_ms() -> dict:
     """Median and p99 of the planner's step over the paper-obstacles reference path."""
-    from groundstation.mission import load_mission
     from groundstation.planner import ReferencePlanner
+    from slungload.mission import load_mission
 
     m = load_mission("paper-obstacles")
     planner = ReferencePlanner(m.planner, m.formation, m.zones, start_ne_m=m.flight.start_ne_m,
@@ -53,8 +53,8 @@ def bench_control() -> dict:
 def bench_mission(repeats: int = 3) -> dict:
     """In-process real-time factor of the whole paper-obstacles mission (sim s / wall s of
     run_mission, set-up included), the median run's breakdown of where the time went."""
-    from groundstation.mission import load_mission
-    from groundstation.runner import run_mission
+    from slungload.mission import load_mission
+    from slungload.runner import run_mission
 
     mission = load_mission("paper-obstacles")
     run_mission(dataclasses.replace(mission, completion=dataclasses.replace(
@@ -73,7 +73,7 @@ def bench_mission(repeats: int = 3) -> dict:
 
 def _m16_mission():
     """klausen-circle with 16 UAVs (l in [4.7, 5], the circle shortened to 20 s)."""
-    from groundstation.mission import load_mission, mission_to_toml, parse_mission
+    from slungload.mission import load_mission, mission_to_toml, parse_mission
 
     base = load_mission("klausen-circle")
     text = mission_to_toml(base)
@@ -95,7 +95,7 @@ def fleet_mission(m: int):
     m_l / M of the payload on each inner loop. For M > 4 the reference counts as arrived within
     1 m of the goal (a 32-UAV formation's reference settles 0.6 m short). M = 4 is the mission
     itself."""
-    from groundstation.mission import load_mission, mission_to_toml, parse_mission
+    from slungload.mission import load_mission, mission_to_toml, parse_mission
 
     base = load_mission("paper-obstacles")
     if m == base.world.n_uavs:
@@ -186,11 +186,11 @@ def _median_us(fn, n: int, evict: np.ndarray | None) -> float:
 
 def bench_codec(n: int = 2000) -> dict:
     """Per message of every step: microseconds to pack (encode + frame) and to parse one
-    datagram, pymavlink vs slungload.mavlink_codec; "hot" is a tight loop, "cold" after 8 MB
+    datagram, pymavlink vs mavlink_fleet.codec; "hot" is a tight loop, "cold" after 8 MB
     of other memory was touched (as in SITL, where six processes share two cores and each
     wakes to caches the others filled)."""
-    from slungload import mavlink_codec as mc
-    from slungload.wire import mavlink
+    from mavlink_fleet import codec as mc
+    from mavlink_fleet.contract import mavlink
 
     rng = np.random.default_rng(0)
     evict = np.ones(1 << 20)

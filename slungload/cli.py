@@ -48,9 +48,9 @@ def _apply_disturbance_flags(mission, args):
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from groundstation.mission import load_mission
-    from groundstation.run_folder import write_run
-    from groundstation.runner import run_mission, stderr_progress
+    from slungload.mission import load_mission
+    from slungload.run_folder import write_run
+    from slungload.runner import run_mission, stderr_progress
 
     mission = _apply_disturbance_flags(load_mission(args.mission), args)
     print(f"simulate {mission.name}: seed {mission.seed}, W20 "
@@ -78,7 +78,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _interrupt)
-    from groundstation.mission import load_mission
+    from slungload.mission import load_mission
     from slungload.sitl import SitlError, run_sitl
 
     mission = load_mission(args.mission)
@@ -126,8 +126,8 @@ def outcome_lines(metrics: dict, run_dir: Path) -> list[str]:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from groundstation.run_folder import redraw
-    from groundstation.sweep import is_sweep_dir, report_sweep
+    from slungload.run_folder import redraw
+    from slungload.sweep import is_sweep_dir, report_sweep
 
     path = Path(args.run_dir)
     for p in report_sweep(path) if is_sweep_dir(path) else redraw(path):
@@ -136,7 +136,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_missions(args: argparse.Namespace) -> int:
-    from groundstation.mission import builtin_missions
+    from slungload.mission import builtin_missions
 
     for name, about in builtin_missions():
         print(f"{name}\t{about}")
@@ -166,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = sub.add_parser("sitl", help="the SITL fleet: physics, onboards, ground station, web")
     st.add_argument("--mission", default="paper-obstacles", help="built-in name or TOML file")
-    from slungload.processes import positive_speed
+    from slungload.processes.commands import positive_speed
 
     clock = st.add_mutually_exclusive_group()
     clock.add_argument("--speed", type=positive_speed, default=1.0,
@@ -186,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--json", action="store_true", help="one JSON object on stdout")
     st.set_defaults(func=_cmd_sitl)
 
-    from groundstation.sweep import add_sweep_commands
+    from slungload.sweep import add_sweep_commands
 
     add_sweep_commands(sub)
 
@@ -197,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     mis = sub.add_parser("missions", help="the built-in missions, one a line")
     mis.set_defaults(func=_cmd_missions)
 
-    from slungload.processes import add_process_commands
+    from slungload.processes.commands import add_process_commands
 
     add_process_commands(sub)
 

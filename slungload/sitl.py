@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.event_log import EventTail, names_text
-from groundstation.mission import Mission, mission_to_toml
-from slungload.processes import clock_text
+from slungload.event_log import EventTail, names_text
+from slungload.mission import Mission, mission_to_toml
+from slungload.processes.commands import clock_text
 
 
 @dataclass
@@ -74,10 +74,10 @@ def precompile(mission: Mission, log=print) -> float:
     when it takes a while; returns the seconds it took."""
     import threading
 
-    from groundstation.runner import make_world
     from onboard.inner_loop import InnerLoopBank
-    from onboard.onboard_process import warm_up_inner_path
-    from vehicle_sim.physics_process import warm_up_step_path
+    from slungload.processes.onboard_node import warm_up_inner_path
+    from slungload.processes.physics_node import warm_up_step_path
+    from slungload.runner import make_world
 
     t0 = time.perf_counter()
     slow = threading.Timer(1.5, lambda: log(
@@ -182,15 +182,15 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
                 argv += ["--autopilot", f"udpout:127.0.0.1:{_standin_port(port_offset, i)}"]
             children.append(_spawn(f"onboard {i}", argv, log_dir))
         gcs = ["gcs", *common, "--out", str(out_dir)]
-        from slungload import wire
+        from mavlink_fleet import contract
 
-        gcs += ["--forward", f"127.0.0.1:{wire.PORT_GCS_FORWARD + port_offset}"]
+        gcs += ["--forward", f"127.0.0.1:{contract.PORT_GCS_FORWARD + port_offset}"]
         if web_port is not None:
-            gcs += ["--forward", f"127.0.0.1:{wire.PORT_WEB + port_offset}"]
+            gcs += ["--forward", f"127.0.0.1:{contract.PORT_WEB + port_offset}"]
             children.append(_spawn("web", ["web", "--port", str(web_port), "--listen",
-                                           f"127.0.0.1:{wire.PORT_WEB + port_offset}",
+                                           f"127.0.0.1:{contract.PORT_WEB + port_offset}",
                                            "--physics",
-                                           f"127.0.0.1:{wire.Ports.shifted(port_offset).physics}",
+                                           f"127.0.0.1:{contract.Ports.shifted(port_offset).physics}",
                                            "--mission", str(mission_file)], log_dir,
                                    essential=False))
             log(f"sitl: web view on http://127.0.0.1:{web_port}")
@@ -223,6 +223,6 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
 
 
 def _standin_port(port_offset: int, uav_id: int) -> int:
-    from slungload import wire
+    from mavlink_fleet import contract
 
-    return wire.PORT_STANDIN_BASE + port_offset + uav_id
+    return contract.PORT_STANDIN_BASE + port_offset + uav_id

@@ -31,9 +31,7 @@ import math
 import numba
 import numpy as np
 
-from vehicle_sim.atmosphere import air_at
-from vehicle_sim.frames import quat_to_rotation
-from vehicle_sim.params import (
+from common.airframe import (
     VP_ARM,
     VP_CDA,
     VP_IXX,
@@ -46,6 +44,8 @@ from vehicle_sim.params import (
     VP_ROT_DAMP,
     VP_TAU_MOTOR,
 )
+from common.frames import quat_to_rotation
+from vehicle_sim.atmosphere import air_at
 from vehicle_sim.wires import solve_wire_multipliers, unilateral_multipliers
 
 UAV_STRIDE = 17

@@ -13,7 +13,7 @@ import sys
 import threading
 from pathlib import Path
 
-from slungload import wire
+from mavlink_fleet import contract
 
 
 def _serve(host: str, port: int):
@@ -51,7 +51,7 @@ def _announce(server, what: str) -> None:
 
 
 def main_web(args: argparse.Namespace) -> int:
-    from groundstation.mission import load_mission
+    from slungload.mission import load_mission
     from web.app import FleetView
     from web.frame import SceneInfo
     from web.listener import Listener
@@ -59,10 +59,10 @@ def main_web(args: argparse.Namespace) -> int:
 
     mission = load_mission(args.mission)
     info = SceneInfo.from_mission(mission)
-    listen = wire.parse_addr(args.listen) if args.listen else (
-        wire.HOST, wire.PORT_WEB + args.port_offset)
-    physics = wire.parse_addr(args.physics) if args.physics else (
-        wire.HOST, wire.Ports.shifted(args.port_offset).physics)
+    listen = contract.parse_addr(args.listen) if args.listen else (
+        contract.HOST, contract.PORT_WEB + args.port_offset)
+    physics = contract.parse_addr(args.physics) if args.physics else (
+        contract.HOST, contract.Ports.shifted(args.port_offset).physics)
     state = LiveState(info)
     listener = Listener(state, listen, physics)
     try:
@@ -107,10 +107,10 @@ def add_web_commands(sub) -> None:
     w.add_argument("--port", type=int, default=8080, help="web port (0: any free port)")
     w.add_argument("--host", default="127.0.0.1", help="bind address of the web server")
     w.add_argument("--listen", help="UDP HOST:PORT for the ground station's forward "
-                                    f"(default {wire.HOST}:{wire.PORT_WEB} + offset)")
+                                    f"(default {contract.HOST}:{contract.PORT_WEB} + offset)")
     w.add_argument("--mission", default="paper-obstacles", help="built-in name or TOML file")
     w.add_argument("--physics", help="physics HOST:PORT for the controls "
-                                     f"(default {wire.HOST}:{wire.PORT_PHYSICS} + offset)")
+                                     f"(default {contract.HOST}:{contract.PORT_PHYSICS} + offset)")
     w.add_argument("--port-offset", type=int, default=0, help="shift the default ports")
     w.set_defaults(func=main_web)
 

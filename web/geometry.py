@@ -1,4 +1,4 @@
-"""Meshes, colours and line helpers for the view; NED -> z-up only through vehicle_sim.frames."""
+"""Meshes, colours and line helpers for the view; NED -> z-up only through common.frames."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from vehicle_sim.frames import ned_to_enu, quat_ned_to_enu
+from common.frames import ned_to_enu, quat_ned_to_enu
 
 __all__ = ["ned_to_enu", "quat_ned_to_enu", "quadrotor_mesh", "tension_colours",
            "polyline_segments", "circle_ne", "uav_colour", "TENSION_STOPS"]

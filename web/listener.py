@@ -1,4 +1,4 @@
-"""The MAVLink listener thread: one UDP socket (``wire.Link``) on the web's port.
+"""The MAVLink listener thread: one UDP socket (``transport.Link``) on the web's port.
 
 It receives what the ground station forwards (every packet) and feeds it to a LiveState; it also
 sends the view's controls to the physics process (system 100, component 1), whose answers
@@ -17,8 +17,8 @@ import queue
 import sys
 import threading
 
-from slungload import wire
-from slungload.wire import mavlink
+from mavlink_fleet import contract, transport
+from mavlink_fleet.contract import mavlink
 from web.state import LiveState
 
 COMP_WEB = 191  # the view speaks as 255.191 (the ground station is 255.190)
@@ -30,7 +30,7 @@ class Listener:
         self.state = state
         self.listen = listen
         self.physics = physics
-        self._link: wire.Link | None = None
+        self._link: transport.Link | None = None
         self._controls: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -44,7 +44,7 @@ class Listener:
     def connect(self) -> None:
         """Bind the socket (separate from the constructor: no network I/O there)."""
         host, port = self.listen
-        self._link = wire.Link(port, src_system=wire.SYS_GCS, src_component=COMP_WEB, host=host)
+        self._link = transport.Link(port, src_system=contract.SYS_GCS, src_component=COMP_WEB, host=host)
 
     def start(self) -> None:
         if self._link is None:
@@ -85,19 +85,19 @@ class Listener:
                 continue
             mav = link.mav
             if item[0] == "turbulence":
-                msg = mav.param_set_encode(wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT,
-                                           wire.PARAM_TURBULENCE.encode(), item[1],
+                msg = mav.param_set_encode(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT,
+                                           contract.PARAM_TURBULENCE.encode(), item[1],
                                            mavlink.MAV_PARAM_TYPE_REAL32)
             elif item[0] == "read":
-                msg = mav.param_request_read_encode(wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT,
-                                                    wire.PARAM_TURBULENCE.encode(), -1)
+                msg = mav.param_request_read_encode(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT,
+                                                    contract.PARAM_TURBULENCE.encode(), -1)
             elif item[0] == "gust":
                 (gn, ge, gd), length = item[1], item[2]
-                msg = mav.command_long_encode(wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT,
-                                              wire.CMD_TRIGGER_GUST, 0, gn, ge, gd, length,
+                msg = mav.command_long_encode(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT,
+                                              contract.CMD_TRIGGER_GUST, 0, gn, ge, gd, length,
                                               0, 0, 0)
             else:
-                msg = mav.command_long_encode(wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT,
+                msg = mav.command_long_encode(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT,
                                               mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 0,
                                               0.0 if item[1] else 1.0, 0, 0, 0, 0, 0, 0)
             link.send(msg, self.physics)

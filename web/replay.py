@@ -67,7 +67,7 @@ class Recording:
     @classmethod
     def from_run_dir(cls, run_dir: Path, *, mission_file: Path | None = None) -> Recording:
         from groundstation.metrics import tracking_errors_m
-        from groundstation.run_folder import load_series
+        from slungload.run_folder import load_series
 
         run_dir = Path(run_dir)
         series, _meta = load_series(run_dir)
@@ -90,8 +90,8 @@ class Recording:
         os.environ.setdefault("MAVLINK20", "1")
         from pymavlink import mavutil
 
-        from groundstation.gcs_process import FleetRecorder
-        from slungload import wire
+        from mavlink_fleet import contract
+        from slungload.processes.gcs_node import FleetRecorder
 
         tlog = Path(tlog)
         info = SceneInfo.from_mission(_load_mission(mission_file or tlog.parent / "mission.toml"))
@@ -106,7 +106,7 @@ class Recording:
             sysid = msg.get_srcSystem()
             if kind == "LOCAL_POSITION_NED":
                 p = np.array([msg.x, msg.y, msg.z])
-                if sysid == wire.SYS_PAYLOAD:
+                if sysid == contract.SYS_PAYLOAD:
                     rec.payload(msg.time_boot_ms, p)
                     now_ms = max(now_ms, msg.time_boot_ms)
                 elif 1 <= sysid <= m:
@@ -114,15 +114,15 @@ class Recording:
             elif kind == "ATTITUDE_QUATERNION" and 1 <= sysid <= m:
                 rec.vehicle_attitude(sysid - 1, msg.time_boot_ms,
                                      np.array([msg.q1, msg.q2, msg.q3, msg.q4]))
-            elif kind == "NAMED_VALUE_FLOAT" and sysid == wire.SYS_PAYLOAD:
+            elif kind == "NAMED_VALUE_FLOAT" and sysid == contract.SYS_PAYLOAD:
                 name = msg.name.rstrip("\x00")
                 if name.startswith("tens") and name[4:].isdigit() and 1 <= int(name[4:]) <= m:
                     rec.wire_tension(int(name[4:]) - 1, msg.time_boot_ms, msg.value)
-            elif (kind == "SET_POSITION_TARGET_LOCAL_NED" and sysid == wire.SYS_GCS
-                  and msg.type_mask == wire.WAYPOINT_TYPE_MASK and 1 <= msg.target_system <= m):
+            elif (kind == "SET_POSITION_TARGET_LOCAL_NED" and sysid == contract.SYS_GCS
+                  and msg.type_mask == contract.WAYPOINT_TYPE_MASK and 1 <= msg.target_system <= m):
                 row = wps.setdefault(msg.time_boot_ms, np.full((m, 2), np.nan))
                 row[msg.target_system - 1] = (msg.x, msg.y)
-            elif kind == "STATUSTEXT" and sysid == wire.SYS_GCS:
+            elif kind == "STATUSTEXT" and sysid == contract.SYS_GCS:
                 parsed = parse_status(msg.text.rstrip("\x00"))
                 if parsed and (not status or status[-1][1:] != parsed):
                     status.append((now_ms * 1e-3, *parsed))
@@ -232,7 +232,7 @@ def play(view, rec: Recording, *, stop: threading.Event, rate_hz: float = 25.0) 
 
 
 def _load_mission(path: Path):
-    from groundstation.mission import load_mission
+    from slungload.mission import load_mission
 
     if not Path(path).is_file():
         raise ValueError(f"no mission file at {path}: give --mission")

@@ -1,7 +1,7 @@
 """The live model: MAVLink messages in (``feed``), Frames out (``snapshot``). No sockets.
 
 ``feed`` runs on the listener thread at the telemetry rate, ``snapshot`` on the render thread
-at the frame rate; one lock guards both. What is read from which message (slungload.wire):
+at the frame rate; one lock guards both. What is read from which message (mavlink_fleet.contract):
 
     i.1    LOCAL_POSITION_NED, ATTITUDE_QUATERNION   UAV i position, attitude
     100.1  LOCAL_POSITION_NED                        payload; closes one telemetry instant
@@ -29,8 +29,8 @@ from collections import deque
 import numpy as np
 
 from groundstation.metrics import Zone, min_pair_distance_m, zone_clearances_m
-from slungload import wire
-from slungload.wire import mavlink
+from mavlink_fleet import contract
+from mavlink_fleet.contract import mavlink
 from web.frame import Frame, History, SceneInfo, parse_status
 
 TRAIL_PERIOD_S = 0.1  # the trail and the charts keep one sample per this much sim time
@@ -90,7 +90,7 @@ class LiveState:
             self.messages += 1
             if kind == "LOCAL_POSITION_NED":
                 p = np.array([msg.x, msg.y, msg.z], dtype=float)
-                if sysid == wire.SYS_PAYLOAD:
+                if sysid == contract.SYS_PAYLOAD:
                     self._on_payload(msg.time_boot_ms, p)
                 elif 1 <= sysid <= m:
                     self._uav_pos[sysid - 1] = p
@@ -98,37 +98,37 @@ class LiveState:
                 self._uav_quat[sysid - 1] = (msg.q1, msg.q2, msg.q3, msg.q4)
             elif kind == "NAMED_VALUE_FLOAT":
                 self._on_named(sysid, comp, _name(msg.name), float(msg.value))
-            elif (kind == "DEBUG_FLOAT_ARRAY" and comp == wire.COMP_ONBOARD and 1 <= sysid <= m
-                  and _name(msg.name) == wire.MPC_PREDICTION):
-                self._pred[sysid - 1] = wire.parse_mpc_prediction(msg)
+            elif (kind == "DEBUG_FLOAT_ARRAY" and comp == contract.COMP_ONBOARD and 1 <= sysid <= m
+                  and _name(msg.name) == contract.MPC_PREDICTION):
+                self._pred[sysid - 1] = contract.parse_mpc_prediction(msg)
                 self._version += 1
-            elif kind == "SET_POSITION_TARGET_LOCAL_NED" and sysid == wire.SYS_GCS:
-                if msg.type_mask == wire.WAYPOINT_TYPE_MASK and 1 <= msg.target_system <= m:
+            elif kind == "SET_POSITION_TARGET_LOCAL_NED" and sysid == contract.SYS_GCS:
+                if msg.type_mask == contract.WAYPOINT_TYPE_MASK and 1 <= msg.target_system <= m:
                     self._on_waypoint(msg.target_system - 1, msg.time_boot_ms,
                                       np.array([msg.x, msg.y]))
-            elif kind == "STATUSTEXT" and sysid == wire.SYS_GCS:
+            elif kind == "STATUSTEXT" and sysid == contract.SYS_GCS:
                 parsed = parse_status(_name(msg.text))
                 if parsed is not None:
                     self._state, self._detail = parsed
-            elif kind == "PARAM_VALUE" and sysid == wire.SYS_PAYLOAD:
-                if _name(msg.param_id) == wire.PARAM_TURBULENCE:
+            elif kind == "PARAM_VALUE" and sysid == contract.SYS_PAYLOAD:
+                if _name(msg.param_id) == contract.PARAM_TURBULENCE:
                     self._w20 = float(msg.param_value)
                     self._control = f"physics: turbulence W20 = {self._w20:g} m/s"
-            elif kind == "COMMAND_ACK" and sysid == wire.SYS_PAYLOAD:
+            elif kind == "COMMAND_ACK" and sysid == contract.SYS_PAYLOAD:
                 self._control = _ack_text(msg.command, msg.result)
 
     def _on_named(self, sysid: int, comp: int, name: str, value: float) -> None:
         m = self.info.n_uavs
-        if sysid == wire.SYS_PAYLOAD:
+        if sysid == contract.SYS_PAYLOAD:
             if name.startswith("tens") and name[4:].isdigit():
                 i = int(name[4:]) - 1
                 if 0 <= i < m:
                     self._tension[i] = value
             elif name == "turb_w20":
                 self._w20 = value
-            elif name == wire.NAME_LATE_COMMANDS and math.isfinite(value) and value >= 0:
+            elif name == contract.NAME_LATE_COMMANDS and math.isfinite(value) and value >= 0:
                 self._late = int(value)
-        elif comp == wire.COMP_ONBOARD and 1 <= sysid <= m and name == "mpc_stat":
+        elif comp == contract.COMP_ONBOARD and 1 <= sysid <= m and name == "mpc_stat":
             self._mpc[sysid - 1] = value
 
     def _on_waypoint(self, i: int, t_ms: int, ne: np.ndarray) -> None:
@@ -249,7 +249,7 @@ class LiveState:
 
 
 def _ack_text(command: int, result: int) -> str:
-    what = {wire.CMD_TRIGGER_GUST: "gust", mavlink.MAV_CMD_DO_PAUSE_CONTINUE: "pause/resume"}
+    what = {contract.CMD_TRIGGER_GUST: "gust", mavlink.MAV_CMD_DO_PAUSE_CONTINUE: "pause/resume"}
     res = {mavlink.MAV_RESULT_ACCEPTED: "accepted", mavlink.MAV_RESULT_DENIED: "denied",
            mavlink.MAV_RESULT_UNSUPPORTED: "unsupported (--lockstep runs as fast as possible)"}
     return f"physics: {what.get(command, f'command {command}')} {res.get(result, result)}"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.mission import (
+from slungload.mission import (
     BUILTIN,
     MissionError,
     builtin_missions,

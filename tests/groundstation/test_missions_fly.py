@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from groundstation.metrics import METRIC_KEYS
-from groundstation.mission import load_mission
-from groundstation.runner import run_mission
+from slungload.mission import load_mission
+from slungload.runner import run_mission
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +75,7 @@ def test_paper_obstacles_in_gust_and_turbulence_completes_at_or_below_the_paper(
 
 
 def test_beta_study_figure_is_written(tmp_path: Path):
-    from groundstation.run_folder import beta_paths, draw_beta_study
+    from slungload.run_folder import beta_paths, draw_beta_study
 
     mission = load_mission("paper-obstacles")
     paths = beta_paths(mission)

@@ -16,9 +16,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from groundstation.mission import load_mission, mission_to_toml, parse_mission
-from groundstation.runner import run_mission
-from groundstation.sweep import (
+from slungload.cli import main
+from slungload.mission import load_mission, mission_to_toml, parse_mission
+from slungload.runner import run_mission
+from slungload.sweep import (
     SweepError,
     dump_toml,
     load_grid,
@@ -27,8 +28,7 @@ from groundstation.sweep import (
     report_sweep,
     run_sweep,
 )
-from groundstation.sweep_table import write_tables
-from slungload.cli import main
+from slungload.sweep_table import write_tables
 
 # Short klausen-circle runs (6 s of reference, ~1 s wall): the gust front arrives at 2 s.
 SHORT = """
@@ -177,7 +177,7 @@ def test_dump_toml_round_trips_the_builtin_missions():
     from importlib import resources
 
     for name in ("paper-obstacles", "klausen-circle"):
-        text = resources.files("groundstation.missions").joinpath(f"{name}.toml").read_text()
+        text = resources.files("slungload.missions").joinpath(f"{name}.toml").read_text()
         doc = tomllib.loads(text)
         assert tomllib.loads(dump_toml(doc)) == doc
         assert (mission_to_toml(parse_mission(dump_toml(doc)))

@@ -9,21 +9,21 @@ import socket
 import time
 from pathlib import Path
 
-from slungload import wire
+from mavlink_fleet import contract
 
 
 def free_offset(n_uavs: int = 4, lo: int = 100, hi: int = 400) -> int:
-    """A ``--port-offset`` whose every UDP port of a fleet of ``n_uavs`` (slungload.wire:
+    """A ``--port-offset`` whose every UDP port of a fleet of ``n_uavs`` (mavlink_fleet.contract:
     physics, ground station, onboards, the forward and web ports, the stand-in autopilots) is
     free on 127.0.0.1 right now, so that a test fleet does not meet another test run's fleet
     on this (shared) host."""
     offsets = list(range(lo, hi))
     random.shuffle(offsets)
     for off in offsets:
-        ports = [wire.PORT_PHYSICS + off, wire.PORT_GCS + off, wire.PORT_GCS_FORWARD + off,
-                 wire.PORT_WEB + off,
-                 *(wire.PORT_ONBOARD_BASE + off + i for i in range(1, n_uavs + 1)),
-                 *(wire.PORT_STANDIN_BASE + off + i for i in range(1, n_uavs + 1))]
+        ports = [contract.PORT_PHYSICS + off, contract.PORT_GCS + off, contract.PORT_GCS_FORWARD + off,
+                 contract.PORT_WEB + off,
+                 *(contract.PORT_ONBOARD_BASE + off + i for i in range(1, n_uavs + 1)),
+                 *(contract.PORT_STANDIN_BASE + off + i for i in range(1, n_uavs + 1))]
         socks = []
         try:
             for port in ports:

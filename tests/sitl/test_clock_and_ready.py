@@ -20,10 +20,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from sitl_helpers import free_offset  # noqa: E402  (tests/sitl, on the test path)
 
-from groundstation.event_log import EventLog, EventTail, names_text  # noqa: E402
-from groundstation.mission import load_mission  # noqa: E402
-from groundstation.runner import run_mission  # noqa: E402
 from slungload.cli import outcome_lines  # noqa: E402
+from slungload.event_log import EventLog, EventTail, names_text  # noqa: E402
+from slungload.mission import load_mission  # noqa: E402
+from slungload.runner import run_mission  # noqa: E402
 from slungload.sitl import StoryTeller  # noqa: E402
 
 CLI = [sys.executable, "-m", "slungload.cli"]
@@ -214,7 +214,7 @@ def test_bad_clock_flags_are_refused_before_anything_starts(argv, needle, tmp_pa
 
 
 def test_throttle_never_runs_ahead_and_does_not_race_after_a_stall():
-    from vehicle_sim.physics_process import ThrottleSchedule
+    from slungload.processes.physics_node import ThrottleSchedule
 
     sch = ThrottleSchedule(step_s=0.01, catch_up_s=0.1)
     sch.start(100.0)

@@ -1,4 +1,4 @@
-"""slungload.mavlink_codec against pymavlink: the same bytes out, the same values in, and
+"""mavlink_fleet.codec against pymavlink: the same bytes out, the same values in, and
 anything the fast path does not fully understand left to pymavlink."""
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from slungload import mavlink_codec as mc  # noqa: E402
-from slungload import wire  # noqa: E402
-from slungload.wire import mavlink  # noqa: E402
+from mavlink_fleet import codec as mc  # noqa: E402
+from mavlink_fleet import contract, transport  # noqa: E402
+from mavlink_fleet.contract import mavlink  # noqa: E402
 
 f32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
 u8 = st.integers(0, 255)
@@ -76,9 +76,9 @@ def test_every_fast_message_packs_to_pymavlinks_bytes_and_parses_to_its_values(d
 
 def test_a_datagram_of_several_messages_parses_in_order():
     mav = mavlink.MAVLink(None, srcSystem=100, srcComponent=1)
-    parts = [wire.local_position(mav, 0.5, np.array([1.0, 2.0, -3.0]), np.zeros(3)).pack(mav),
-             wire.named_float(mav, 0.5, "tens1", 1.5).pack(mav),
-             wire.named_float(mav, 0.5, "tens2", 2.5).pack(mav)]
+    parts = [contract.local_position(mav, 0.5, np.array([1.0, 2.0, -3.0]), np.zeros(3)).pack(mav),
+             contract.named_float(mav, 0.5, "tens1", 1.5).pack(mav),
+             contract.named_float(mav, 0.5, "tens2", 2.5).pack(mav)]
     msgs = mc.parse_datagram(b"".join(parts))
     assert [m.get_type() for m in msgs] == ["LOCAL_POSITION_NED", "NAMED_VALUE_FLOAT",
                                             "NAMED_VALUE_FLOAT"]
@@ -87,7 +87,7 @@ def test_a_datagram_of_several_messages_parses_in_order():
 
 def test_what_the_fast_path_does_not_understand_is_left_to_pymavlink():
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
-    good = wire.actuators(mav, 1.0, np.full(4, 0.5)).pack(mav)
+    good = contract.actuators(mav, 1.0, np.full(4, 0.5)).pack(mav)
     other = mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav)  # not a per-step message
     bad_crc = good[:-1] + bytes([good[-1] ^ 0xFF])
     v1 = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
@@ -104,7 +104,7 @@ def test_a_signing_link_gets_pymavlinks_signed_packet_not_an_unsigned_one():
     mav.signing.sign_outgoing = True
     mav.signing.link_id = 0
     mav.signing.timestamp = 1
-    data = wire.local_position(mav, 1.0, np.array([1.0, 2.0, 3.0]), np.zeros(3)).pack(mav)
+    data = contract.local_position(mav, 1.0, np.array([1.0, 2.0, 3.0]), np.zeros(3)).pack(mav)
     assert data[2] & mavlink.MAVLINK_IFLAG_SIGNED and len(data) == 10 + data[1] + 2 + 13
     assert mc.parse_datagram(data) is None  # signed: pymavlink's parser checks it
     rx = mavlink.MAVLink(None)
@@ -114,12 +114,12 @@ def test_a_signing_link_gets_pymavlinks_signed_packet_not_an_unsigned_one():
 
 
 def test_a_link_numbers_each_sources_packets_and_the_receiver_sees_no_loss():
-    rx = wire.Link(0, src_system=255, src_component=190)
-    tx = wire.Link(0, src_system=1, src_component=1)
+    rx = transport.Link(0, src_system=255, src_component=190)
+    tx = transport.Link(0, src_system=1, src_component=1)
     addr = ("127.0.0.1", rx.port)
     for k in range(300):  # two sources interleaved through one link, past the 8-bit wrap
         tx.mav.srcSystem = 1 + k % 2
-        tx.send(wire.named_float(tx.mav, k * 0.01, "tens1", float(k)), addr)
+        tx.send(contract.named_float(tx.mav, k * 0.01, "tens1", float(k)), addr)
     got = []
     for _ in range(50):
         got += rx.poll(0.05)
@@ -142,14 +142,14 @@ def test_a_link_numbers_each_sources_packets_and_the_receiver_sees_no_loss():
 def test_the_physics_odometry_reaches_an_onboard_parser_unchanged():
     """ODOMETRY over a real socket, through Link.poll's fast path, into the VehicleTruth."""
     q = np.array([math.cos(0.2), 0.0, 0.0, math.sin(0.2)])
-    truth = wire.VehicleTruth(12.34, np.array([3.0, -4.0, -10.0]), np.array([1.0, 0.5, -0.2]),
+    truth = contract.VehicleTruth(12.34, np.array([3.0, -4.0, -10.0]), np.array([1.0, 0.5, -0.2]),
                               q, np.array([0.01, -0.02, 0.3]))
-    rx = wire.Link(0, src_system=1, src_component=191)
-    tx = wire.Link(0, src_system=1, src_component=1)
-    tx.send(wire.odometry(tx.mav, truth), ("127.0.0.1", rx.port))
+    rx = transport.Link(0, src_system=1, src_component=191)
+    tx = transport.Link(0, src_system=1, src_component=1)
+    tx.send(contract.odometry(tx.mav, truth), ("127.0.0.1", rx.port))
     (msg, _, _), = rx.poll(1.0)
     assert isinstance(msg, mc._Received)  # the fast path took it
-    got = wire.parse_odometry(msg)
+    got = contract.parse_odometry(msg)
     assert got.time_s == truth.time_s
     np.testing.assert_allclose(got.position_ned_m, truth.position_ned_m, atol=1e-6)
     np.testing.assert_allclose(got.velocity_ned_m_s, truth.velocity_ned_m_s, atol=1e-6)
@@ -175,14 +175,14 @@ def test_garbage_never_raises_and_never_costs_the_next_datagram(junk):
     if got is not None:
         assert all(m.get_type() in mc.FAST_MESSAGES for m in got)
         assert sum(len(m.get_msgbuf()) for m in got) == len(junk)
-    rx = wire.Link(0, src_system=255, src_component=190)
-    tx = wire.Link(0, src_system=7, src_component=1)
+    rx = transport.Link(0, src_system=255, src_component=190)
+    tx = transport.Link(0, src_system=7, src_component=1)
     try:
         addr = ("127.0.0.1", rx.port)
         if junk:
             tx.send_raw(junk, addr)
-        tx.send(wire.heartbeat(tx.mav, 2, 3), addr)
-        tx.send(wire.named_float(tx.mav, 1.0, "tens1", 4.5), addr)
+        tx.send(contract.heartbeat(tx.mav, 2, 3), addr)
+        tx.send(contract.named_float(tx.mav, 1.0, "tens1", 4.5), addr)
         got_msgs = []
         for _ in range(20):
             got_msgs += [m for m, _, _ in rx.poll(0.05) if m.get_srcSystem() == 7]

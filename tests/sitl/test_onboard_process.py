@@ -13,9 +13,9 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from groundstation.mission import load_mission  # noqa: E402
-from onboard.onboard_process import OnboardNode  # noqa: E402
-from slungload import wire  # noqa: E402
+from mavlink_fleet import contract, transport  # noqa: E402
+from slungload.mission import load_mission  # noqa: E402
+from slungload.processes.onboard_node import OnboardNode  # noqa: E402
 
 WAIT_S = 60.0  # deadline of every wait below (a busy host is slow, never this slow)
 
@@ -45,7 +45,7 @@ def rig():
     physics = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     physics.bind(("127.0.0.1", 0))
     physics.settimeout(2.0)
-    link = wire.Link(0, src_system=1, src_component=wire.COMP_ONBOARD)
+    link = transport.Link(0, src_system=1, src_component=contract.COMP_ONBOARD)
     node = OnboardNode(1, link, mpc=mission.mpc, inner=mission.inner,
                        vehicle=mission.world.vehicle, gravity_m_s2=mission.world.gravity_m_s2,
                        altitude_m=10.0, physics_addr=physics.getsockname(),
@@ -53,17 +53,17 @@ def rig():
     node.armed = node.started = True
     for k in range(41):
         node.buffer.put(k * mission.mpc.dt_s, np.array([0.5 * k, 0.0]))
-    tx = wire.Link(0, src_system=1, src_component=wire.COMP_AUTOPILOT)
-    rx = wire.mavlink.MAVLink(None)
+    tx = transport.Link(0, src_system=1, src_component=contract.COMP_AUTOPILOT)
+    rx = contract.mavlink.MAVLink(None)
 
     def send_state(t: float) -> None:
         """Send the state of time t; return once it waits in the onboard's socket (loopback
         UDP is handed over by the kernel, on a busy host not always before send returns).
         Only the test thread reads that socket, so its queue grows by exactly this datagram."""
-        truth = wire.VehicleTruth(t, np.array([0.0, 0.0, -10.0]), np.zeros(3),
+        truth = contract.VehicleTruth(t, np.array([0.0, 0.0, -10.0]), np.zeros(3),
                                   np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
         before = _rx_queue_bytes(link.port)
-        tx.send(wire.odometry(tx.mav, truth), ("127.0.0.1", link.port))
+        tx.send(contract.odometry(tx.mav, truth), ("127.0.0.1", link.port))
         if before is None:  # no /proc/net/udp: wait until the socket is readable at least
             select.select([link.sock], [], [], WAIT_S)
             return

@@ -16,9 +16,9 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from sitl_helpers import alive, events, free_offset, wait_until  # noqa: E402
 
-from groundstation.mission import load_mission, tube_geometry  # noqa: E402
-from groundstation.runner import run_mission  # noqa: E402
-from slungload import wire  # noqa: E402
+from mavlink_fleet import contract  # noqa: E402
+from slungload.mission import load_mission, tube_geometry  # noqa: E402
+from slungload.runner import run_mission  # noqa: E402
 
 # every test here runs a whole SITL fleet (seconds to minutes of wall time): slow, and run by
 # default all the same (``-m "not slow"`` leaves them out)
@@ -64,7 +64,7 @@ def test_lockstep_sitl_matches_the_in_process_run(tmp_path: Path):
         if msg.get_type() == "LOCAL_POSITION_NED" and comp == 1 and 1 <= src <= 4:
             uav_at[(src, msg.time_boot_ms)] = np.array([msg.x, msg.y])
         if msg.get_type() == "DEBUG_FLOAT_ARRAY" and comp == 191:
-            pred = wire.parse_mpc_prediction(msg)
+            pred = contract.parse_mpc_prediction(msg)
             assert len(pred) == 11 and msg.array_id == src  # N + 1 nominal states
             predictions.append((src, round(msg.time_usec / 1000), pred[0]))
         if msg.get_type() in ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION") and comp == 1:

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from sitl_helpers import free_offset, wait_until
 
-from groundstation.mission import load_mission, mission_to_toml
-from slungload import wire
+from mavlink_fleet import contract
+from slungload.mission import load_mission, mission_to_toml
 
 pytestmark = pytest.mark.slow  # a SITL fleet and MAVProxy
 
@@ -60,7 +60,7 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
     offset = free_offset()
     mavproxy = subprocess.Popen(
         [sys.executable, str(Path(sys.executable).parent / "mavproxy.py"),
-         f"--master=udpin:127.0.0.1:{wire.PORT_GCS_FORWARD + offset}", "--nowait",
+         f"--master=udpin:127.0.0.1:{contract.PORT_GCS_FORWARD + offset}", "--nowait",
          f"--logfile={tmp_path / 'mavproxy.tlog'}"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))

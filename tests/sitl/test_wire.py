@@ -12,10 +12,10 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from groundstation.mission import load_mission  # noqa: E402
-from groundstation.runner import make_world  # noqa: E402
-from slungload import wire  # noqa: E402
-from vehicle_sim.physics_process import PhysicsNode  # noqa: E402
+from mavlink_fleet import contract, transport  # noqa: E402
+from slungload.mission import load_mission  # noqa: E402
+from slungload.processes.physics_node import PhysicsNode  # noqa: E402
+from slungload.runner import make_world  # noqa: E402
 
 
 def _sink() -> socket.socket:
@@ -27,15 +27,15 @@ def _sink() -> socket.socket:
 
 def test_queued_messages_travel_as_one_datagram_and_parse_back_in_order(tmp_path: Path):
     sink = _sink()
-    tlog = wire.TlogWriter(str(tmp_path / "tx.tlog"))
-    link = wire.Link(0, src_system=100, src_component=1, tlog=tlog)
+    tlog = transport.TlogWriter(str(tmp_path / "tx.tlog"))
+    link = transport.Link(0, src_system=100, src_component=1, tlog=tlog)
     for i in range(1, 9):  # source ids change between messages, as the physics does
         link.mav.srcSystem = i
-        link.queue(wire.local_position(link.mav, 1.25, np.array([i, -i, -10.0]), np.zeros(3)),
+        link.queue(contract.local_position(link.mav, 1.25, np.array([i, -i, -10.0]), np.zeros(3)),
                    sink.getsockname())
     link.flush()
     data = sink.recv(65536)
-    rx = wire.mavlink.MAVLink(None)
+    rx = contract.mavlink.MAVLink(None)
     msgs = rx.parse_buffer(data)
     assert [m.get_srcSystem() for m in msgs] == list(range(1, 9))
     assert [m.x for m in msgs] == [float(i) for i in range(1, 9)]
@@ -53,24 +53,24 @@ def test_queued_messages_travel_as_one_datagram_and_parse_back_in_order(tmp_path
 
 def test_a_batch_larger_than_a_frame_is_split_without_losing_a_message():
     sink = _sink()
-    link = wire.Link(0, src_system=1, src_component=1)
+    link = transport.Link(0, src_system=1, src_component=1)
     n = 200  # ~ 40 bytes each: several datagrams
     for k in range(n):
-        link.queue(wire.named_float(link.mav, k * 0.01, "tens1", float(k)), sink.getsockname())
+        link.queue(contract.named_float(link.mav, k * 0.01, "tens1", float(k)), sink.getsockname())
     link.flush()
-    rx = wire.mavlink.MAVLink(None)
+    rx = contract.mavlink.MAVLink(None)
     values, sizes = [], []
     while len(values) < n:
         data = sink.recv(65536)
         sizes.append(len(data))
         values += [m.value for m in rx.parse_buffer(data)]
     assert values == [float(k) for k in range(n)]
-    assert len(sizes) > 1 and max(sizes) <= wire.MAX_DATAGRAM_BYTES
+    assert len(sizes) > 1 and max(sizes) <= transport.MAX_DATAGRAM_BYTES
 
 
 def test_physics_telemetry_rate_must_fit_the_inner_and_outer_steps():
     mission = load_mission("paper-obstacles")
-    link = wire.Link(0, src_system=1, src_component=1)
+    link = transport.Link(0, src_system=1, src_component=1)
     try:
         for bad in (30.0, 200.0, 0.0, float("nan")):
             with pytest.raises(ValueError, match="telemetry_hz"):
@@ -98,10 +98,10 @@ def test_the_physics_command_refuses_a_telemetry_rate_naming_it_and_the_allowed_
 def test_the_gcs_sees_telemetry_at_the_telemetry_rate_and_at_every_outer_instant():
     mission = load_mission("paper-obstacles")
     gcs, onboard = _sink(), _sink()
-    link = wire.Link(0, src_system=1, src_component=1)
+    link = transport.Link(0, src_system=1, src_component=1)
     node = PhysicsNode(make_world(mission), link, onboard_addrs=[onboard.getsockname()] * 4,
                        gcs_addr=gcs.getsockname(), telemetry_hz=20.0)
-    rx = wire.mavlink.MAVLink(None)
+    rx = contract.mavlink.MAVLink(None)
     payload_times_ms = []
     gcs.settimeout(60.0)  # a deadline: each step's datagrams are waited for, up to the fence
     for k in range(101):  # 1 s of inner steps, each published as the physics' loops do
@@ -121,7 +121,7 @@ def test_the_gcs_sees_telemetry_at_the_telemetry_rate_and_at_every_outer_instant
 
 
 def test_batched_body_velocity_is_the_rotation_transposed():
-    from vehicle_sim.frames import ned_to_body, rotation_matrix
+    from common.frames import ned_to_body, rotation_matrix
 
     rng = np.random.default_rng(3)
     q = rng.normal(size=(16, 4))
@@ -130,22 +130,22 @@ def test_batched_body_velocity_is_the_rotation_transposed():
     expected = np.array([rotation_matrix(q[i]).T @ v[i] for i in range(16)])
     np.testing.assert_allclose(ned_to_body(q, v), expected, rtol=0, atol=1e-12)
     # and the ODOMETRY body velocity parses back to the NED velocity
-    mav = wire.mavlink.MAVLink(None, 1, 1)
-    truth = wire.VehicleTruth(0.5, np.zeros(3), v[0], q[0], np.zeros(3))
-    back = wire.parse_odometry(wire.mavlink.MAVLink(None).parse_buffer(
-        wire.odometry(mav, truth, ned_to_body(q, v)[0]).pack(mav))[0])
+    mav = contract.mavlink.MAVLink(None, 1, 1)
+    truth = contract.VehicleTruth(0.5, np.zeros(3), v[0], q[0], np.zeros(3))
+    back = contract.parse_odometry(contract.mavlink.MAVLink(None).parse_buffer(
+        contract.odometry(mav, truth, ned_to_body(q, v)[0]).pack(mav))[0])
     np.testing.assert_allclose(back.velocity_ned_m_s, v[0], atol=1e-5)
 
 
 def test_mpc_prediction_round_trips_and_long_horizons_are_thinned():
-    mav = wire.mavlink.MAVLink(None, 3, wire.COMP_ONBOARD)
-    rx = wire.mavlink.MAVLink(None)
+    mav = contract.mavlink.MAVLink(None, 3, contract.COMP_ONBOARD)
+    rx = contract.mavlink.MAVLink(None)
     pts = np.column_stack([np.linspace(0, 10, 11), np.linspace(5, -5, 11)])
-    msg = rx.parse_buffer(wire.mpc_prediction(mav, 2.5, 3, pts).pack(mav))[0]
+    msg = rx.parse_buffer(contract.mpc_prediction(mav, 2.5, 3, pts).pack(mav))[0]
     assert msg.array_id == 3 and msg.time_usec == 2_500_000
-    np.testing.assert_allclose(wire.parse_mpc_prediction(msg), pts, atol=1e-5)
+    np.testing.assert_allclose(contract.parse_mpc_prediction(msg), pts, atol=1e-5)
     long = np.column_stack([np.arange(61.0), np.zeros(61)])
-    got = wire.parse_mpc_prediction(rx.parse_buffer(
-        wire.mpc_prediction(mav, 0.0, 3, long).pack(mav))[0])
+    got = contract.parse_mpc_prediction(rx.parse_buffer(
+        contract.mpc_prediction(mav, 0.0, 3, long).pack(mav))[0])
     assert len(got) == 29 and got[0, 0] == 0.0 and got[-1, 0] == 60.0
     assert np.all(np.diff(got[:, 0]) > 0)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from vehicle_sim.params import PayloadParams, VehicleParams, WorldConfig
+from common.airframe import VehicleParams
+from vehicle_sim.params import PayloadParams, WorldConfig
 
 
 def dragless_config(n_uavs: int = 4, **vehicle_overrides: float) -> WorldConfig:

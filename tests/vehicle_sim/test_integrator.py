@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from common.airframe import VehicleParams
 from vehicle_sim.atmosphere import Atmosphere, AtmosphereConfig, GustConfig, TurbulenceConfig
-from vehicle_sim.params import PayloadParams, VehicleParams, WireParams, WorldConfig
+from vehicle_sim.params import PayloadParams, WireParams, WorldConfig
 from vehicle_sim.world import World, equilibrium_hover, formation_initial_state
 
 AIR = AtmosphereConfig(

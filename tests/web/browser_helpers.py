@@ -193,14 +193,14 @@ def start_web(argv: list[str], log_path: Path) -> tuple[Proc, str]:
 
 
 def free_offset(n_uavs: int) -> int:
-    """A port offset whose every SITL UDP port (slungload.wire) is free right now."""
-    from slungload import wire
+    """A port offset whose every SITL UDP port (mavlink_fleet.contract) is free right now."""
+    from mavlink_fleet import contract
 
     offsets = list(range(100, 400))
     random.shuffle(offsets)
     for off in offsets:
-        ports = [wire.PORT_PHYSICS + off, wire.PORT_GCS + off, wire.PORT_GCS_FORWARD + off,
-                 *(wire.PORT_ONBOARD_BASE + off + i for i in range(1, n_uavs + 1))]
+        ports = [contract.PORT_PHYSICS + off, contract.PORT_GCS + off, contract.PORT_GCS_FORWARD + off,
+                 *(contract.PORT_ONBOARD_BASE + off + i for i in range(1, n_uavs + 1))]
         socks = []
         try:
             for port in ports:

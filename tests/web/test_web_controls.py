@@ -9,14 +9,14 @@ import re
 import pytest
 from browser_helpers import PAGE_S, PY, Proc, free_offset, start_web, wait_for_text
 
-from slungload import wire
+from mavlink_fleet import contract
 
 pytestmark = pytest.mark.slow
 
 
 def test_pause_and_resume_reach_the_physics(browser, tmp_path):
     off = free_offset(4)
-    ports = wire.Ports.shifted(off)
+    ports = contract.Ports.shifted(off)
     physics = Proc([PY, "-m", "slungload.cli", "physics", "--mission", "klausen-circle",
                     "--port-offset", str(off), "--speed", "1"], tmp_path / "physics.log")
     web = page = None
@@ -24,7 +24,7 @@ def test_pause_and_resume_reach_the_physics(browser, tmp_path):
         # it compiles (and answers nothing but its boot heartbeat) before it says ready
         physics.wait_stderr("lockstep x1, port", 300.0)
         physics.wait_stderr("; ready", 300.0)
-        web, url = start_web(["web", "--listen", f"127.0.0.1:{wire.PORT_GCS_FORWARD + off}",
+        web, url = start_web(["web", "--listen", f"127.0.0.1:{contract.PORT_GCS_FORWARD + off}",
                               "--physics", f"127.0.0.1:{ports.physics}",
                               "--mission", "klausen-circle"], tmp_path / "web.log")
         page = browser.new_page(viewport={"width": 1400, "height": 860})

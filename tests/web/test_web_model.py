@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from groundstation.mission import load_mission
+from common.frames import quat_from_euler, rotation_matrix
 from groundstation.obstacles import zone_polytopes
-from groundstation.runner import run_mission
-from slungload import wire
-from slungload.wire import mavlink
-from vehicle_sim.frames import quat_from_euler, rotation_matrix
+from mavlink_fleet import contract
+from mavlink_fleet.contract import mavlink
+from slungload.mission import load_mission
+from slungload.runner import run_mission
 from web.frame import SceneInfo
 from web.geometry import quadrotor_mesh, quat_ned_to_enu, tension_colours
 from web.state import LiveState
@@ -56,8 +56,8 @@ def streamed():
 
     def send_waypoint(k):
         for i in range(m):
-            send(wire.waypoint(tx, k * info.dt_s, i + 1, refs[k, i], info.altitude_m),
-                 wire.SYS_GCS, wire.COMP_GCS)
+            send(contract.waypoint(tx, k * info.dt_s, i + 1, refs[k, i], info.altitude_m),
+                 contract.SYS_GCS, contract.COMP_GCS)
 
     send(tx.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: waiting"), 255, 190)
     for _ in range(2):  # the ground station repeats the preload until every UAV started
@@ -68,13 +68,13 @@ def streamed():
     sent_k = []
     for j, t in enumerate(s["time_s"]):
         for i in range(m):
-            send(wire.local_position(tx, t, s["uav_position_ned_m"][j, i], np.zeros(3)),
+            send(contract.local_position(tx, t, s["uav_position_ned_m"][j, i], np.zeros(3)),
                  i + 1, 1)
-            send(wire.attitude_quaternion(tx, t, s["uav_quat_wxyz"][j, i], np.zeros(3)), i + 1, 1)
-        send(wire.local_position(tx, t, s["payload_position_ned_m"][j], np.zeros(3)), 100, 1)
+            send(contract.attitude_quaternion(tx, t, s["uav_quat_wxyz"][j, i], np.zeros(3)), i + 1, 1)
+        send(contract.local_position(tx, t, s["payload_position_ned_m"][j], np.zeros(3)), 100, 1)
         for i in range(m):
-            send(wire.named_float(tx, t, f"tens{i + 1}", s["wire_tension_n"][j, i]), 100, 1)
-        t_ms = wire.msec(t)
+            send(contract.named_float(tx, t, f"tens{i + 1}", s["wire_tension_n"][j, i]), 100, 1)
+        t_ms = contract.msec(t)
         if t_ms % dt_ms == 0 and t_ms // dt_ms + n - 1 < len(refs):
             send_waypoint(t_ms // dt_ms + n - 1)
             sent_k.append(t_ms // dt_ms + n - 1)
@@ -179,12 +179,12 @@ def test_mpc_predictions_are_each_uavs_latest():
     sent = {}
     for t in (0.5, 1.0):
         for i in (1, 3):
-            mav = mavlink.MAVLink(None, srcSystem=i, srcComponent=wire.COMP_ONBOARD)
+            mav = mavlink.MAVLink(None, srcSystem=i, srcComponent=contract.COMP_ONBOARD)
             sent[i] = rng.normal(size=(11, 2)) * 10
-            state.feed(_through_the_wire(mav, rx, wire.mpc_prediction(mav, t, i, sent[i])))
+            state.feed(_through_the_wire(mav, rx, contract.mpc_prediction(mav, t, i, sent[i])))
     # the same message from an autopilot component is not an onboard's prediction
-    ap = mavlink.MAVLink(None, srcSystem=2, srcComponent=wire.COMP_AUTOPILOT)
-    state.feed(_through_the_wire(ap, rx, wire.mpc_prediction(ap, 1.0, 2, np.zeros((11, 2)))))
+    ap = mavlink.MAVLink(None, srcSystem=2, srcComponent=contract.COMP_AUTOPILOT)
+    state.feed(_through_the_wire(ap, rx, contract.mpc_prediction(ap, 1.0, 2, np.zeros((11, 2)))))
     pred = state.snapshot().mpc_prediction_ne_m
     assert pred.shape == (info.n_uavs, 11, 2)
     np.testing.assert_allclose(pred[0], sent[1], rtol=1e-6)

@@ -22,8 +22,8 @@ from browser_helpers import (
     wait_until,
 )
 
-from groundstation.run_folder import load_series
-from vehicle_sim.frames import ned_to_enu
+from common.frames import ned_to_enu
+from slungload.run_folder import load_series
 from web.replay import Recording
 
 pytestmark = pytest.mark.slow  # a SITL flight watched in the browser

@@ -17,11 +17,11 @@ import numpy as np
 import viser
 from browser_helpers import wait_until
 
-from groundstation.mission import load_mission
+from common.frames import quat_from_euler
 from groundstation.obstacles import zone_polytopes
-from slungload import wire
-from slungload.wire import mavlink
-from vehicle_sim.frames import quat_from_euler
+from mavlink_fleet import contract, transport
+from mavlink_fleet.contract import mavlink
+from slungload.mission import load_mission
 from web.app import RATE_HZ, FleetView
 from web.frame import SceneInfo, ZoneGeometry
 from web.listener import Listener
@@ -52,9 +52,9 @@ def _fleet_sender(port: int, stop: threading.Event, counts: dict) -> None:
     """Physics-like telemetry of 16 UAVs at 100 Hz of simulated time, at real time
     (catching up when it fell behind), and one way-point per UAV every 0.5 s, as the ground
     station forwards them."""
-    link = wire.Link(0, src_system=1, src_component=1)
+    link = transport.Link(0, src_system=1, src_component=1)
     mav = link.mav
-    addr = (wire.HOST, port)
+    addr = (contract.HOST, port)
     a = 2 * math.pi * np.arange(1, M + 1) / M
     k, t0 = 0, time.perf_counter()
     while not stop.is_set():
@@ -63,20 +63,20 @@ def _fleet_sender(port: int, stop: threading.Event, counts: dict) -> None:
         for i in range(M):
             mav.srcSystem, mav.srcComponent = i + 1, 1
             p = centre + [4.5 * math.cos(a[i] + 0.1 * t), 4.5 * math.sin(a[i] + 0.1 * t), -10.0]
-            link.send(wire.local_position(mav, t, p, np.zeros(3)), addr)
-            link.send(wire.attitude_quaternion(mav, t, quat_from_euler(0.05, -0.1, t),
+            link.send(contract.local_position(mav, t, p, np.zeros(3)), addr)
+            link.send(contract.attitude_quaternion(mav, t, quat_from_euler(0.05, -0.1, t),
                                                np.zeros(3)), addr)
-        mav.srcSystem = wire.SYS_PAYLOAD
-        link.send(wire.local_position(mav, t, centre + [0, 0, -4.0], np.zeros(3)), addr)
+        mav.srcSystem = contract.SYS_PAYLOAD
+        link.send(contract.local_position(mav, t, centre + [0, 0, -4.0], np.zeros(3)), addr)
         for i in range(M):
-            link.send(wire.named_float(mav, t, f"tens{i + 1}", 0.2 + 0.1 * math.sin(t + i)), addr)
+            link.send(contract.named_float(mav, t, f"tens{i + 1}", 0.2 + 0.1 * math.sin(t + i)), addr)
         if k % 50 == 0:
-            mav.srcSystem, mav.srcComponent = wire.SYS_GCS, wire.COMP_GCS
+            mav.srcSystem, mav.srcComponent = contract.SYS_GCS, contract.COMP_GCS
             tw = t + 4.5
             for i in range(M):
                 ne = np.array([5.0 + tw, 5.0 + tw]) + 4.5 * np.array([math.cos(a[i]),
                                                                       math.sin(a[i])])
-                link.send(wire.waypoint(mav, tw, i + 1, ne, 10.0), addr)
+                link.send(contract.waypoint(mav, tw, i + 1, ne, 10.0), addr)
             link.send(mav.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: flying"),
                       addr)
         counts["sent"] = link.sent
@@ -92,7 +92,7 @@ def _fleet_sender(port: int, stop: threading.Event, counts: dict) -> None:
 def test_sixteen_uavs_at_full_rate_render_smoothly():
     info = _info16()
     state = LiveState(info)
-    listener = Listener(state, (wire.HOST, 0), None)
+    listener = Listener(state, (contract.HOST, 0), None)
     listener.connect()
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     stop, stop_sender = threading.Event(), threading.Event()

@@ -29,8 +29,8 @@ from browser_helpers import (
     wait_for_text,
 )
 
-from groundstation.mission import load_mission, mission_to_toml
-from slungload import wire
+from mavlink_fleet import contract, transport
+from slungload.mission import load_mission, mission_to_toml
 
 MISSION = "klausen-circle"
 # Lockstep throttled to twice the wall clock (the physics' default clock, --speed 2; the
@@ -47,13 +47,13 @@ CLI = [PY, "-m", "slungload.cli"]
 
 def _read_w20(physics_port: int) -> float:
     """Ask the physics process itself (PARAM_REQUEST_READ) which W20 it applies."""
-    link = wire.Link(0, src_system=wire.SYS_GCS, src_component=200)
+    link = transport.Link(0, src_system=contract.SYS_GCS, src_component=200)
     try:
-        req = link.mav.param_request_read_encode(wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT,
-                                                 wire.PARAM_TURBULENCE.encode(), -1)
+        req = link.mav.param_request_read_encode(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT,
+                                                 contract.PARAM_TURBULENCE.encode(), -1)
         deadline = time.monotonic() + CONTROL_S
         while time.monotonic() < deadline:
-            link.send(req, (wire.HOST, physics_port))
+            link.send(req, (contract.HOST, physics_port))
             for msg, _, _ in link.poll(0.3):
                 if msg.get_type() == "PARAM_VALUE":
                     return float(msg.param_value)
@@ -80,8 +80,8 @@ def fly_and_watch(browser, run):
     mfile.write_text(mission_to_toml(mission))
     m = mission.world.n_uavs
     off = free_offset(m)
-    ports = wire.Ports.shifted(off)
-    listen = wire.PORT_GCS_FORWARD + off
+    ports = contract.Ports.shifted(off)
+    listen = contract.PORT_GCS_FORWARD + off
     common = ["--mission", str(mfile), "--port-offset", str(off)]
     obs = SimpleNamespace(run=run, n_uavs=m, physics_port=ports.physics, states=[])
     procs: list[Proc] = []

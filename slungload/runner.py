@@ -17,13 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.metrics import RunMetrics, Zone, evaluate
-from groundstation.mission import Mission
-from groundstation.mission_end import MissionJudge
 from groundstation.planner import ReferencePlanner
 from groundstation.reference_source import PlannerSource, TrajectorySource
 from onboard.flight_controller import OuterLoop
 from onboard.inner_loop import InnerLoopBank, VehicleMeasurement
 from onboard.waypoint_buffer import WaypointBuffer
+from slungload.mission import Mission
+from slungload.mission_end import MissionJudge
 from vehicle_sim import dynamics as dyn
 from vehicle_sim.atmosphere import Atmosphere
 from vehicle_sim.world import World, equilibrium_hover, formation_initial_state

@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.event_log import EventLog, names_text
 from groundstation.metrics import RunMetrics, Zone, evaluate
-from groundstation.mission import Mission
-from groundstation.mission_end import MissionJudge
-from groundstation.runner import make_source
-from slungload import wire
-from slungload.wire import mavlink
+from mavlink_fleet import contract, transport
+from mavlink_fleet.contract import mavlink
+from slungload.event_log import EventLog, names_text
+from slungload.mission import Mission
+from slungload.mission_end import MissionJudge
+from slungload.runner import make_source
 
 START_AHEAD_S = 2.0  # with a running clock, way-point 0 is this far ahead of "now"
 PROGRESS_EVERY_S = 10.0  # a progress line every this much mission time
@@ -79,7 +79,7 @@ class FleetRecorder:
 
 
 class GroundStation:
-    def __init__(self, mission: Mission, link: wire.Link, *,
+    def __init__(self, mission: Mission, link: transport.Link, *,
                  forward: list[tuple[str, int]] = (), start_timeout_s: float = 600.0,
                  events: EventLog | None = None) -> None:
         self.mission = mission
@@ -122,25 +122,25 @@ class GroundStation:
         sysid, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if kind == "HEARTBEAT":
             ready = msg.system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE)
-            if comp == wire.COMP_ONBOARD and 1 <= sysid <= self.m:
+            if comp == contract.COMP_ONBOARD and 1 <= sysid <= self.m:
                 self.onboard.setdefault(sysid, self._last_addr)
                 self._process_state(f"onboard {sysid}", msg.system_status)
                 if ready:
                     self.ready.add(sysid)
-            elif comp == wire.COMP_AUTOPILOT and sysid == wire.SYS_PAYLOAD:
+            elif comp == contract.COMP_AUTOPILOT and sysid == contract.SYS_PAYLOAD:
                 self._process_state(PHYSICS, msg.system_status)
                 self.physics_ready = self.physics_ready or ready
-            elif comp == wire.COMP_AUTOPILOT and 1 <= sysid <= self.m:
+            elif comp == contract.COMP_AUTOPILOT and 1 <= sysid <= self.m:
                 self.vehicles.add(sysid)
             return
-        if kind == "COMMAND_ACK" and comp == wire.COMP_ONBOARD:
+        if kind == "COMMAND_ACK" and comp == contract.COMP_ONBOARD:
             if (msg.command == mavlink.MAV_CMD_MISSION_START
                     and msg.result == mavlink.MAV_RESULT_ACCEPTED):
                 self.started.add(sysid)
             return
         if kind == "LOCAL_POSITION_NED":
             p = np.array([msg.x, msg.y, msg.z])
-            if sysid == wire.SYS_PAYLOAD:
+            if sysid == contract.SYS_PAYLOAD:
                 self.rec.payload(msg.time_boot_ms, p)
                 self._on_payload(msg.time_boot_ms * 1e-3, p)
             elif 1 <= sysid <= self.m:
@@ -151,11 +151,11 @@ class GroundStation:
                                       np.array([msg.q1, msg.q2, msg.q3, msg.q4]))
         elif kind == "NAMED_VALUE_FLOAT":
             name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode()
-            if sysid == wire.SYS_PAYLOAD and name.startswith("tens"):
+            if sysid == contract.SYS_PAYLOAD and name.startswith("tens"):
                 i = int(name[4:]) - 1
                 if 0 <= i < self.m:
                     self.rec.wire_tension(i, msg.time_boot_ms, msg.value)
-            elif comp == wire.COMP_ONBOARD and name == "mpc_stat":
+            elif comp == contract.COMP_ONBOARD and name == "mpc_stat":
                 self.mpc_soft += int(msg.value == 1.0)
                 self.mpc_fallback += int(msg.value == 2.0)
 
@@ -185,7 +185,7 @@ class GroundStation:
     # -- the mission --------------------------------------------------------------------------
     def _send_waypoint(self, wp) -> None:
         for i in range(1, self.m + 1):
-            msg = wire.waypoint(self.link.mav, self.t0 + wp.time_s, i, wp.uav_ne_m[i - 1],
+            msg = contract.waypoint(self.link.mav, self.t0 + wp.time_s, i, wp.uav_ne_m[i - 1],
                                 self.mission.flight.altitude_m)
             self._send(msg, i)
             for addr in self.forward:  # viewers see the references too
@@ -245,10 +245,10 @@ class GroundStation:
             for i in range(1, self.m + 1):
                 if i not in self.started:
                     self._send(self.link.mav.command_long_encode(
-                        i, wire.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                        i, contract.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                         1, 0, 0, 0, 0, 0, 0), i)
                     self._send(self.link.mav.command_long_encode(
-                        i, wire.COMP_ONBOARD, mavlink.MAV_CMD_MISSION_START, 0,
+                        i, contract.COMP_ONBOARD, mavlink.MAV_CMD_MISSION_START, 0,
                         0, 0, 0, 0, 0, 0, 0), i)
             deadline = time.monotonic() + 0.5
             while time.monotonic() < deadline and len(self.started) < self.m:
@@ -318,7 +318,7 @@ class GroundStation:
             self._status()
         for i in range(1, self.m + 1):  # disarm: the onboards end
             self._send(self.link.mav.command_long_encode(
-                i, wire.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                i, contract.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                 0, 0, 0, 0, 0, 0, 0), i)
 
     def metrics(self) -> tuple[RunMetrics, dict[str, np.ndarray]]:

@@ -30,7 +30,7 @@ physics (100.1) and every onboard (i.191) say STANDBY or ACTIVE.
 
 A step's telemetry to the GCS travels as one datagram of concatenated packets (``Link.queue``),
 as do an onboard's three outer-step messages. The per-step messages are packed and parsed by
-``slungload.mavlink_codec`` (pymavlink's layouts and bytes, precompiled); sequence numbers count
+``mavlink_fleet.codec`` (pymavlink's layouts and bytes, precompiled); sequence numbers count
 per (system, component, peer), so every receiver sees its stream without gaps.
 The telemetry rate divides the inner rate and the outer instants (every Delta t) are telemetry
 instants, so the GCS sees the payload exactly at each way-point instant.
@@ -49,18 +49,13 @@ import os
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 everywhere, set before pymavlink loads
 
 import math  # noqa: E402
-import select  # noqa: E402
-import socket  # noqa: E402
-import struct  # noqa: E402
-import threading  # noqa: E402
-import time  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from slungload.mavlink_codec import LAYOUTS, Outgoing, parse_datagram  # noqa: E402
-from vehicle_sim.frames import ned_to_body, odometry_to_ned  # noqa: E402
+from common.frames import ned_to_body, odometry_to_ned  # noqa: E402
+from mavlink_fleet.codec import LAYOUTS, Outgoing  # noqa: E402
 
 SYS_GCS = 255
 COMP_GCS = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
@@ -149,7 +144,7 @@ class VehicleTruth:
 
 
 # The messages of every step (ODOMETRY, HIL_ACTUATOR_CONTROLS, the telemetry) are packed by
-# slungload.mavlink_codec (pymavlink's bytes, faster); the rest by pymavlink's encoders.
+# mavlink_fleet.codec (pymavlink's bytes, faster); the rest by pymavlink's encoders.
 def odometry(mav: mavlink.MAVLink, s: VehicleTruth,
              v_body_frd_m_s: np.ndarray | None = None) -> Outgoing:
     """ODOMETRY of the truth; ``v_body_frd_m_s`` is its velocity in FRD when already known."""
@@ -171,7 +166,7 @@ _ODOMETRY_STATE = LAYOUTS["ODOMETRY"].span("x", "yawspeed")
 
 def parse_odometry(msg) -> VehicleTruth:
     """The truth in an ODOMETRY (FRD velocity into NED, the float32 quaternion re-normalised)."""
-    values = getattr(msg, "wire_values", None)  # parsed by mavlink_codec: read the run at once
+    values = getattr(msg, "wire_values", None)  # parsed by mavlink_fleet.codec: read the run at once
     if values is not None:
         state = np.array(values[_ODOMETRY_STATE])
     else:  # parsed by pymavlink
@@ -251,174 +246,3 @@ def parse_mpc_prediction(msg) -> np.ndarray:
 def heartbeat(mav, mav_type: int, autopilot: int, *, base_mode: int = 0, custom_mode: int = 0,
               state: int = mavlink.MAV_STATE_ACTIVE):
     return mav.heartbeat_encode(mav_type, autopilot, base_mode, custom_mode, state)
-
-
-# -- the socket --------------------------------------------------------------------------------
-class TlogWriter:
-    """A .tlog (pymavlink's format: 8-byte big-endian wall time in microseconds, then the raw
-    packet) of everything a link sends and receives."""
-
-    def __init__(self, path: str) -> None:
-        self._f = open(path, "ab", buffering=1 << 16)  # noqa: SIM115
-
-    def write(self, packet: bytes) -> None:
-        self._f.write(struct.pack(">Q", int(time.time() * 1e6)) + packet)
-
-    def close(self) -> None:
-        self._f.close()
-
-
-MAX_DATAGRAM_BYTES = 1472  # an Ethernet frame's UDP payload: batches never fragment
-
-
-class Link:
-    """A UDP socket with a MAVLink codec: ``send`` packs as (src_system, src_component);
-    ``queue`` packs likewise but holds the packet until ``flush``, which sends each address's
-    packets concatenated in as few datagrams as fit (a MAVLink stream may share a datagram, as
-    autopilots' UDP links do; every MAVLink parser reads it as a byte stream): one system call
-    and one wake-up of the receiver per step instead of one per message. ``poll`` returns every
-    message waiting, with the address and the datagram it came in. No blocking reads in control
-    loops: ``poll(timeout_s)`` waits at most that long for the first datagram."""
-
-    def __init__(self, port: int, *, src_system: int, src_component: int, host: str = HOST,
-                 tlog: TlogWriter | None = None) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
-        self.sock.bind((host, port))
-        self.sock.setblocking(False)
-        self.port = self.sock.getsockname()[1]
-        self.mav = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
-        self.tlog = tlog
-        self._pending: dict[tuple[str, int], bytearray] = {}
-        self._seq: dict[tuple, int] = {}  # (system, component, peer) -> next sequence number
-        self.sent = 0
-        self.received = 0
-        self.bad = 0
-
-    def pack(self, msg, addr: tuple[str, int]) -> bytes:
-        """``msg`` (a pymavlink message or an ``Outgoing``) as bytes from the current source
-        (``mav.srcSystem``, ``mav.srcComponent``) with that source's next sequence number
-        towards ``addr``: as MAVLink numbers packets per link, each receiver sees its own
-        stream counted 0, 1, 2, ... without gaps (one link may speak for several systems, the
-        physics for every vehicle, to several peers)."""
-        mav = self.mav
-        stream = (mav.srcSystem, mav.srcComponent, addr)
-        mav.seq = self._seq.get(stream, 0)
-        data = msg.pack(mav)
-        self._seq[stream] = (mav.seq + 1) & 0xFF
-        return data
-
-    def send(self, msg, addr: tuple[str, int]) -> bytes:
-        data = self.pack(msg, addr)
-        self.send_raw(data, addr)
-        return data
-
-    def queue(self, msg, addr: tuple[str, int]) -> None:
-        """Pack ``msg`` now (with the current source ids) and send it at the next ``flush``."""
-        data = self.pack(msg, addr)
-        if self.tlog is not None:
-            self.tlog.write(data)
-        buf = self._pending.setdefault(addr, bytearray())
-        if len(buf) + len(data) > MAX_DATAGRAM_BYTES:
-            self._sendto(bytes(buf), addr)
-            buf.clear()
-        buf += data
-        self.sent += 1
-
-    def flush(self) -> None:
-        for addr, buf in self._pending.items():
-            if buf:
-                self._sendto(bytes(buf), addr)
-                buf.clear()
-
-    def _sendto(self, data: bytes, addr: tuple[str, int]) -> bool:
-        try:
-            self.sock.sendto(data, addr)
-        except OSError:  # peer gone (ICMP unreachable); UDP keeps no state, nothing to undo
-            return False
-        return True
-
-    def send_raw(self, data: bytes, addr: tuple[str, int], *, log: bool = True) -> None:
-        """Send bytes as they are (one datagram); ``log`` writes them to the .tlog, which
-        expects exactly one packet."""
-        if not self._sendto(data, addr):
-            return
-        self.sent += 1
-        if log and self.tlog is not None:
-            self.tlog.write(data)
-
-    def poll(self, timeout_s: float = 0.0) -> list[tuple[object, tuple[str, int], bytes]]:
-        out = []
-        if timeout_s > 0:
-            ready, _, _ = select.select([self.sock], [], [], timeout_s)
-            if not ready:
-                return out
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                continue
-            msgs = parse_datagram(data)  # a step's messages, fast; anything else: pymavlink
-            if msgs is None:
-                # a parser of its own for each datagram: one never continues another, and a
-                # truncated or corrupt one must not swallow the start of the next
-                rx = mavlink.MAVLink(None)
-                rx.robust_parsing = True
-                try:
-                    msgs = rx.parse_buffer(data) or []
-                except mavlink.MAVError:
-                    self.bad += 1
-                    continue
-            for m in msgs:
-                if m.get_type() == "BAD_DATA":
-                    self.bad += 1
-                    continue
-                self.received += 1
-                if self.tlog is not None:  # one packet per record, as .tlog readers expect
-                    self.tlog.write(m.get_msgbuf())
-                out.append((m, addr, data))
-        return out
-
-    def close(self) -> None:
-        self.sock.close()
-        if self.tlog is not None:
-            self.tlog.close()
-
-
-class BootBeacon:
-    """HEARTBEAT with MAV_STATE_BOOT at 1 Hz from a background thread while the process
-    compiles (``with BootBeacon(link, addr, ...): warm_up()``), so that its peers know it is
-    alive and not yet ready. The link must not be used by anything else meanwhile."""
-
-    def __init__(self, link: Link, addr: tuple[str, int] | None, *, mav_type: int,
-                 autopilot: int, src_system: int, src_component: int,
-                 period_s: float = 1.0) -> None:
-        self.link, self.addr = link, addr
-        self._msg = (mav_type, autopilot)
-        self._src = (src_system, src_component)
-        self.period_s = period_s
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="boot-beacon", daemon=True)
-
-    def _beat(self) -> None:
-        link = self.link
-        link.mav.srcSystem, link.mav.srcComponent = self._src
-        link.send(heartbeat(link.mav, *self._msg, state=mavlink.MAV_STATE_BOOT), self.addr)
-
-    def _run(self) -> None:
-        while True:
-            self._beat()
-            if self._stop.wait(self.period_s):
-                return
-
-    def __enter__(self) -> BootBeacon:
-        if self.addr is not None:
-            self._thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()

@@ -12,8 +12,8 @@ import sys
 import time
 from pathlib import Path
 
-from slungload import wire
-from slungload.wire import mavlink
+from mavlink_fleet import contract, transport
+from mavlink_fleet.contract import mavlink
 
 
 def _stop_on_sigterm() -> None:
@@ -61,22 +61,22 @@ def positive_speed(text: str) -> float:
 
 
 def _mission(args):
-    from groundstation.mission import load_mission
+    from slungload.mission import load_mission
 
     return load_mission(args.mission)
 
 
 def main_physics(args) -> int:
-    from groundstation.runner import make_world
-    from vehicle_sim.physics_process import PhysicsNode, log
+    from slungload.processes.physics_node import PhysicsNode, log
+    from slungload.runner import make_world
 
     _stop_on_sigterm()
     mission = _mission(args)
-    ports = wire.Ports.shifted(args.port_offset)
+    ports = contract.Ports.shifted(args.port_offset)
     host = args.host
-    link = wire.Link(ports.physics, src_system=1, src_component=wire.COMP_AUTOPILOT, host=host)
+    link = transport.Link(ports.physics, src_system=1, src_component=contract.COMP_AUTOPILOT, host=host)
     onboard = [(args.onboard_host, ports.onboard(i)) for i in range(1, mission.world.n_uavs + 1)]
-    gcs = wire.parse_addr(args.gcs) if args.gcs else (host, ports.gcs)
+    gcs = contract.parse_addr(args.gcs) if args.gcs else (host, ports.gcs)
     standin_links = loops = None
     if args.autopilot_standin:
         from onboard.inner_loop import InnerLoopBank
@@ -84,8 +84,8 @@ def main_physics(args) -> int:
         # the stand-in autopilots' own loops: velocity and attitude control of every UAV
         loops = InnerLoopBank(mission.inner, mission.world.vehicle, mission.world.n_uavs,
                               gravity_m_s2=mission.world.gravity_m_s2)
-        standin_links = [wire.Link(wire.PORT_STANDIN_BASE + args.port_offset + i,
-                                   src_system=i, src_component=wire.COMP_AUTOPILOT, host=host)
+        standin_links = [transport.Link(contract.PORT_STANDIN_BASE + args.port_offset + i,
+                                   src_system=i, src_component=contract.COMP_AUTOPILOT, host=host)
                          for i in range(1, mission.world.n_uavs + 1)]
     speed = math.inf if args.lockstep else args.speed
     if args.free_running and math.isinf(speed):
@@ -100,9 +100,9 @@ def main_physics(args) -> int:
     mode = clock_text(speed, free_running=args.free_running)
     if args.autopilot_standin:
         mode += f", stand-in {args.autopilot_standin} autopilots"
-    with wire.BootBeacon(link, gcs, mav_type=mavlink.MAV_TYPE_GENERIC,
-                         autopilot=mavlink.MAV_AUTOPILOT_INVALID, src_system=wire.SYS_PAYLOAD,
-                         src_component=wire.COMP_AUTOPILOT):
+    with transport.BootBeacon(link, gcs, mav_type=mavlink.MAV_TYPE_GENERIC,
+                         autopilot=mavlink.MAV_AUTOPILOT_INVALID, src_system=contract.SYS_PAYLOAD,
+                         src_component=contract.COMP_AUTOPILOT):
         log(f"compiled in {node.warm_up():.1f} s")
     log(f"{mission.name}: {mission.world.n_uavs} UAVs, {mode}, port {link.port}; ready")
     try:
@@ -127,31 +127,31 @@ def main_physics(args) -> int:
 
 
 def main_onboard(args) -> int:
-    from onboard.onboard_process import OnboardNode, log
+    from slungload.processes.onboard_node import OnboardNode, log
 
     _stop_on_sigterm()
     mission = _mission(args)
     i = args.id
     if not 1 <= i <= mission.world.n_uavs:
         raise ValueError(f"--id = {i} is out of range [1, {mission.world.n_uavs}]")
-    ports = wire.Ports.shifted(args.port_offset)
-    link = wire.Link(ports.onboard(i), src_system=i, src_component=wire.COMP_ONBOARD,
+    ports = contract.Ports.shifted(args.port_offset)
+    link = transport.Link(ports.onboard(i), src_system=i, src_component=contract.COMP_ONBOARD,
                      host=args.host)
-    physics = wire.parse_addr(args.physics) if args.physics else (args.host, ports.physics)
-    gcs = wire.parse_addr(args.gcs) if args.gcs else (args.host, ports.gcs)
+    physics = contract.parse_addr(args.physics) if args.physics else (args.host, ports.physics)
+    gcs = contract.parse_addr(args.gcs) if args.gcs else (args.host, ports.gcs)
     autopilot = None
     if args.autopilot:
         from pymavlink import mavutil
 
-        from onboard.autopilot_link import AutopilotLink
+        from slungload.processes.autopilot_link import AutopilotLink
 
         conn = mavutil.mavlink_connection(args.autopilot, baud=args.baud, source_system=i,
-                                          source_component=wire.COMP_ONBOARD)
+                                          source_component=contract.COMP_ONBOARD)
         autopilot = AutopilotLink(conn, i, altitude_m=mission.flight.altitude_m)
         log(i, f"autopilot link {args.autopilot}")
-    with wire.BootBeacon(link, gcs, mav_type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+    with transport.BootBeacon(link, gcs, mav_type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                          autopilot=mavlink.MAV_AUTOPILOT_INVALID, src_system=i,
-                         src_component=wire.COMP_ONBOARD):
+                         src_component=contract.COMP_ONBOARD):
         node = OnboardNode(i, link, mpc=mission.mpc, inner=mission.inner,
                            vehicle=mission.world.vehicle,
                            gravity_m_s2=mission.world.gravity_m_s2,
@@ -182,21 +182,21 @@ def main_onboard(args) -> int:
 
 
 def main_gcs(args) -> int:
-    from groundstation.event_log import EventLog
-    from groundstation.gcs_process import GroundStation, log
-    from groundstation.run_folder import write_run
+    from slungload.event_log import EventLog
+    from slungload.processes.gcs_node import GroundStation, log
+    from slungload.run_folder import write_run
 
     _stop_on_sigterm()
     mission = _mission(args)
-    ports = wire.Ports.shifted(args.port_offset)
+    ports = contract.Ports.shifted(args.port_offset)
     out = Path(args.out) if args.out else None
     tlog = None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        tlog = wire.TlogWriter(str(out / "flight.tlog"))
-    link = wire.Link(ports.gcs, src_system=wire.SYS_GCS, src_component=wire.COMP_GCS,
+        tlog = transport.TlogWriter(str(out / "flight.tlog"))
+    link = transport.Link(ports.gcs, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS,
                      host=args.host, tlog=tlog)
-    forward = [wire.parse_addr(a) for a in args.forward]
+    forward = [contract.parse_addr(a) for a in args.forward]
     events = EventLog(out / "events.jsonl" if out is not None else None)
     gs = GroundStation(mission, link, forward=forward, events=events)
     log(f"{mission.name}: listening on {link.port}, forwarding to {forward}")
@@ -237,22 +237,22 @@ def add_process_commands(sub) -> None:
                    help="do not wait for the onboards' commands: step at X times real time "
                         "with the newest command (real autopilots, hardware; late commands "
                         "are counted)")
-    p.add_argument("--host", default=wire.HOST)
-    p.add_argument("--onboard-host", default=wire.HOST)
+    p.add_argument("--host", default=contract.HOST)
+    p.add_argument("--onboard-host", default=contract.HOST)
     p.add_argument("--gcs", help="ground station HOST:PORT")
     p.add_argument("--port-offset", type=int, default=0, help="shift every default port")
     p.add_argument("--stats", help="write step statistics (JSON) here at the end")
     p.add_argument("--autopilot-standin", choices=["ardupilot", "px4"],
                    help="fly each UAV by a stand-in autopilot answering like this one")
-    p.add_argument("--telemetry-hz", type=float, default=wire.TELEMETRY_HZ,
+    p.add_argument("--telemetry-hz", type=float, default=contract.TELEMETRY_HZ,
                    help="vehicle and payload telemetry to the ground station, Hz (must divide "
-                        f"the inner rate and the outer step; default {wire.TELEMETRY_HZ:g})")
+                        f"the inner rate and the outer step; default {contract.TELEMETRY_HZ:g})")
     p.set_defaults(func=main_physics)
 
     o = sub.add_parser("onboard", help="one UAV's onboard process")
     o.add_argument("--id", type=int, required=True, help="UAV id = MAVLink system id (1..M)")
     o.add_argument("--mission", **common)
-    o.add_argument("--host", default=wire.HOST)
+    o.add_argument("--host", default=contract.HOST)
     o.add_argument("--physics", help="physics HOST:PORT")
     o.add_argument("--gcs", help="ground station HOST:PORT")
     o.add_argument("--free-running", "--paced", dest="free_running", action="store_true",
@@ -270,10 +270,10 @@ def add_process_commands(sub) -> None:
 
     g = sub.add_parser("gcs", help="the ground station process (planner, fleet, metrics)")
     g.add_argument("--mission", **common)
-    g.add_argument("--host", default=wire.HOST)
+    g.add_argument("--host", default=contract.HOST)
     g.add_argument("--forward", action="append", default=[],
-                   help=f"forward telemetry to HOST:PORT (e.g. {wire.HOST}:"
-                        f"{wire.PORT_GCS_FORWARD}); repeatable")
+                   help=f"forward telemetry to HOST:PORT (e.g. {contract.HOST}:"
+                        f"{contract.PORT_GCS_FORWARD}); repeatable")
     g.add_argument("--out", help="write the run folder here")
     g.add_argument("--json", action="store_true")
     g.add_argument("--port-offset", type=int, default=0)

@@ -33,9 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slungload import wire
-from slungload.wire import mavlink
-from vehicle_sim.frames import ned_to_body
+from common.frames import ned_to_body
+from mavlink_fleet import codec, contract, transport
+from mavlink_fleet.contract import mavlink
 from vehicle_sim.world import World
 
 
@@ -50,12 +50,12 @@ class PhysicsStats:
 
 
 class PhysicsNode:
-    def __init__(self, world: World, link: wire.Link, *, onboard_addrs: list[tuple[str, int]],
+    def __init__(self, world: World, link: transport.Link, *, onboard_addrs: list[tuple[str, int]],
                  gcs_addr: tuple[str, int] | None, inner_dt_s: float = 0.01,
                  lockstep: bool = True, speed: float = 1.0, resend_s: float = 0.2,
                  max_time_s: float = 1e9, standin: str | None = None,
-                 standin_links: list[wire.Link] | None = None, standin_loops=None,
-                 altitude_m: float = 10.0, telemetry_hz: float = wire.TELEMETRY_HZ,
+                 standin_links: list[transport.Link] | None = None, standin_loops=None,
+                 altitude_m: float = 10.0, telemetry_hz: float = contract.TELEMETRY_HZ,
                  outer_dt_s: float = 0.5) -> None:
         self.world = world
         self._telemetry_every = _steps_per_sample(telemetry_hz, inner_dt_s, outer_dt_s)
@@ -84,7 +84,7 @@ class PhysicsNode:
         # stand-in autopilots: their links to the onboards, their state machines, their loops
         self.standin = None
         if standin is not None:
-            from vehicle_sim.autopilot_standin import StandinAutopilot
+            from slungload.processes.autopilot_standin import StandinAutopilot
 
             self.standin = [StandinAutopilot(standin, i + 1) for i in range(self.m)]
             self.standin_links = standin_links
@@ -104,41 +104,41 @@ class PhysicsNode:
         pos, vel, quat, rate = self.world.uav_views()  # live views: encoded at once
         v_body = ned_to_body(quat, vel)
         for i in range(self.m):
-            link.mav.srcSystem, link.mav.srcComponent = i + 1, wire.COMP_AUTOPILOT
-            truth = wire.VehicleTruth(t, pos[i], vel[i], quat[i], rate[i])
-            link.send(wire.odometry(link.mav, truth, v_body[i]), self.onboard[i])
+            link.mav.srcSystem, link.mav.srcComponent = i + 1, contract.COMP_AUTOPILOT
+            truth = contract.VehicleTruth(t, pos[i], vel[i], quat[i], rate[i])
+            link.send(contract.odometry(link.mav, truth, v_body[i]), self.onboard[i])
         # the onboards have their states and are computing; now the GCS's telemetry
         if telemetry:
             for i in range(self.m):
-                link.mav.srcSystem, link.mav.srcComponent = i + 1, wire.COMP_AUTOPILOT
-                link.queue(wire.local_position(link.mav, t, s.uav_position_ned_m[i],
+                link.mav.srcSystem, link.mav.srcComponent = i + 1, contract.COMP_AUTOPILOT
+                link.queue(contract.local_position(link.mav, t, s.uav_position_ned_m[i],
                                                s.uav_velocity_ned_m_s[i]), self.gcs)
-                link.queue(wire.attitude_quaternion(link.mav, t, s.uav_quat_wxyz[i],
+                link.queue(contract.attitude_quaternion(link.mav, t, s.uav_quat_wxyz[i],
                                                     s.uav_rate_frd_rad_s[i]), self.gcs)
-            link.mav.srcSystem, link.mav.srcComponent = wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT
-            link.queue(wire.local_position(link.mav, t, s.payload_position_ned_m,
+            link.mav.srcSystem, link.mav.srcComponent = contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT
+            link.queue(contract.local_position(link.mav, t, s.payload_position_ned_m,
                                            s.payload_velocity_ned_m_s), self.gcs)
             for i in range(self.m):
-                link.queue(wire.named_float(link.mav, t, f"tens{i + 1}", s.wire_tension_n[i]),
+                link.queue(contract.named_float(link.mav, t, f"tens{i + 1}", s.wire_tension_n[i]),
                            self.gcs)
         beat = time.monotonic()
         if beat - self._last_beat >= 1.0 and self.gcs is not None:
             self._last_beat = beat
-            link.mav.srcSystem, link.mav.srcComponent = wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT
-            link.queue(wire.named_float(link.mav, t, "turb_w20",
+            link.mav.srcSystem, link.mav.srcComponent = contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT
+            link.queue(contract.named_float(link.mav, t, "turb_w20",
                                         self.world.atmosphere.config.turbulence.w20_m_s), self.gcs)
             if not self.lockstep:  # free-running: the late motor commands so far
-                link.queue(wire.named_float(link.mav, t, wire.NAME_LATE_COMMANDS,
+                link.queue(contract.named_float(link.mav, t, contract.NAME_LATE_COMMANDS,
                                             float(self.stats.missed)), self.gcs)
             for i in range(self.m):
-                link.mav.srcSystem, link.mav.srcComponent = i + 1, wire.COMP_AUTOPILOT
-                link.queue(wire.heartbeat(link.mav, mavlink.MAV_TYPE_QUADROTOR,
+                link.mav.srcSystem, link.mav.srcComponent = i + 1, contract.COMP_AUTOPILOT
+                link.queue(contract.heartbeat(link.mav, mavlink.MAV_TYPE_QUADROTOR,
                                           mavlink.MAV_AUTOPILOT_GENERIC), self.gcs)
             # the physics' own state: STANDBY (compiled, bound, waiting for the fleet), ACTIVE
             # (the clock runs)
-            link.mav.srcSystem = wire.SYS_PAYLOAD
+            link.mav.srcSystem = contract.SYS_PAYLOAD
             state = mavlink.MAV_STATE_ACTIVE if self._k > 0 else mavlink.MAV_STATE_STANDBY
-            link.queue(wire.heartbeat(link.mav, mavlink.MAV_TYPE_GENERIC,
+            link.queue(contract.heartbeat(link.mav, mavlink.MAV_TYPE_GENERIC,
                                       mavlink.MAV_AUTOPILOT_INVALID, state=state), self.gcs)
         link.flush()  # the GCS's telemetry of this step: one datagram
 
@@ -152,7 +152,7 @@ class PhysicsNode:
         for msg, addr, _ in self.link.poll(timeout_s):
             kind = msg.get_type()
             sysid = msg.get_srcSystem()
-            if kind in WORLD_CONTROL and getattr(msg, "target_system", 0) in (0, wire.SYS_PAYLOAD):
+            if kind in WORLD_CONTROL and getattr(msg, "target_system", 0) in (0, contract.SYS_PAYLOAD):
                 self._world_control(msg, addr)
                 continue
             if kind == "HIL_ACTUATOR_CONTROLS" and 1 <= sysid <= self.m:
@@ -183,10 +183,10 @@ class PhysicsNode:
                 if getattr(msg, "target_system", ap.system_id) != ap.system_id:
                     continue
                 if kind == "SET_POSITION_TARGET_LOCAL_NED":
-                    if msg.type_mask in (wire.VELOCITY_TYPE_MASK, wire.VELOCITY_ACCEL_TYPE_MASK):
+                    if msg.type_mask in (contract.VELOCITY_TYPE_MASK, contract.VELOCITY_ACCEL_TYPE_MASK):
                         ts = msg.time_boot_ms * 1e-3
                         acc = (np.array([msg.afx, msg.afy])
-                               if msg.type_mask == wire.VELOCITY_ACCEL_TYPE_MASK else None)
+                               if msg.type_mask == contract.VELOCITY_ACCEL_TYPE_MASK else None)
                         ap.setpoint(ts, np.array([msg.vx, msg.vy]), msg.vz, acc)
                         if ts >= self._cmd_time[i]:
                             self._command_came(i, ts)
@@ -209,12 +209,12 @@ class PhysicsNode:
             if peer is None:
                 continue
             ap = self.standin[i]
-            link.queue(wire.local_position(link.mav, t, s.uav_position_ned_m[i],
+            link.queue(contract.local_position(link.mav, t, s.uav_position_ned_m[i],
                                            s.uav_velocity_ned_m_s[i]), peer)
-            link.queue(wire.attitude_quaternion(link.mav, t, s.uav_quat_wxyz[i],
+            link.queue(contract.attitude_quaternion(link.mav, t, s.uav_quat_wxyz[i],
                                                 s.uav_rate_frd_rad_s[i]), peer)
             if beat:
-                link.queue(wire.heartbeat(link.mav, mavlink.MAV_TYPE_QUADROTOR,
+                link.queue(contract.heartbeat(link.mav, mavlink.MAV_TYPE_QUADROTOR,
                                           ap.autopilot_type, base_mode=ap.base_mode,
                                           custom_mode=ap.custom_mode_now), peer)
             link.flush()
@@ -234,9 +234,9 @@ class PhysicsNode:
     # -- the air and the clock, changed while flying (web view, tests) ------------------------
     def _param_value(self, addr) -> None:
         link = self.link
-        link.mav.srcSystem, link.mav.srcComponent = wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT
+        link.mav.srcSystem, link.mav.srcComponent = contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT
         w20 = self.world.atmosphere.config.turbulence.w20_m_s
-        link.send(link.mav.param_value_encode(wire.PARAM_TURBULENCE.encode(), w20,
+        link.send(link.mav.param_value_encode(contract.PARAM_TURBULENCE.encode(), w20,
                                               mavlink.MAV_PARAM_TYPE_REAL32, 1, 0), addr)
 
     def _world_control(self, msg, addr) -> None:
@@ -244,7 +244,7 @@ class PhysicsNode:
         link = self.link
         if kind in ("PARAM_SET", "PARAM_REQUEST_READ"):
             name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
-            if name != wire.PARAM_TURBULENCE:
+            if name != contract.PARAM_TURBULENCE:
                 return
             if kind == "PARAM_SET":
                 w20 = float(msg.param_value)
@@ -257,7 +257,7 @@ class PhysicsNode:
             return
         # COMMAND_LONG
         result = mavlink.MAV_RESULT_ACCEPTED
-        if msg.command == wire.CMD_TRIGGER_GUST:
+        if msg.command == contract.CMD_TRIGGER_GUST:
             from vehicle_sim.atmosphere import GustConfig
 
             try:
@@ -279,7 +279,7 @@ class PhysicsNode:
                 log("paused" if self.paused else "resumed")
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
-        link.mav.srcSystem, link.mav.srcComponent = wire.SYS_PAYLOAD, wire.COMP_AUTOPILOT
+        link.mav.srcSystem, link.mav.srcComponent = contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT
         link.send(link.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
                                               msg.get_srcComponent()), addr)
 
@@ -453,16 +453,16 @@ def warm_up_step_path(world: World, motor_commands: np.ndarray, standin_loops=No
     s = world.state()
     pos, vel, quat, rate = world.uav_views()
     v_body = ned_to_body(quat, vel)
-    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=wire.COMP_AUTOPILOT)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=contract.COMP_AUTOPILOT)
     t = s.time_s
-    packets = [wire.odometry(mav, wire.VehicleTruth(t, pos[0], vel[0], quat[0], rate[0]),
+    packets = [contract.odometry(mav, contract.VehicleTruth(t, pos[0], vel[0], quat[0], rate[0]),
                              v_body[0]),
-               wire.local_position(mav, t, s.uav_position_ned_m[0], s.uav_velocity_ned_m_s[0]),
-               wire.attitude_quaternion(mav, t, s.uav_quat_wxyz[0], s.uav_rate_frd_rad_s[0]),
-               wire.named_float(mav, t, "tens1", s.wire_tension_n[0]),
-               wire.actuators(mav, t, motor_commands[0])]
+               contract.local_position(mav, t, s.uav_position_ned_m[0], s.uav_velocity_ned_m_s[0]),
+               contract.attitude_quaternion(mav, t, s.uav_quat_wxyz[0], s.uav_rate_frd_rad_s[0]),
+               contract.named_float(mav, t, "tens1", s.wire_tension_n[0]),
+               contract.actuators(mav, t, motor_commands[0])]
     for msg in packets:
-        wire.parse_datagram(msg.pack(mav))
+        codec.parse_datagram(msg.pack(mav))
     if standin_loops is not None:
         m = world.config.n_uavs
         copy.deepcopy(standin_loops).step(pos, vel, quat, rate, np.zeros((m, 2)),

@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from common.frames import euler_from_quat  # noqa: E402
 from groundstation.metrics import min_pair_distance_m, tracking_errors_m  # noqa: E402
-from vehicle_sim.frames import euler_from_quat  # noqa: E402
 
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
            "tab:pink", "tab:gray")

@@ -22,8 +22,8 @@ import time
 
 import numpy as np
 
-from slungload import wire
-from slungload.wire import mavlink
+from mavlink_fleet import contract
+from mavlink_fleet.contract import mavlink
 
 ARDUPILOT_GUIDED = 4
 PX4_OFFBOARD_MAIN = 6
@@ -59,7 +59,7 @@ class AutopilotLink:
         kind = msg.get_type()
         if msg.get_srcSystem() != self.system_id:
             return
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == wire.COMP_AUTOPILOT:
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == contract.COMP_AUTOPILOT:
             if self.dialect is None:
                 if msg.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
                     self.dialect = "ardupilot"
@@ -83,7 +83,7 @@ class AutopilotLink:
         interval_us = 1e6 / self.stream_hz
         for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                        mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
-            self.conn.mav.command_long_send(self.system_id, wire.COMP_AUTOPILOT,
+            self.conn.mav.command_long_send(self.system_id, contract.COMP_AUTOPILOT,
                                             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                             msg_id, interval_us, 0, 0, 0, 0, 0)
 
@@ -127,8 +127,8 @@ class AutopilotLink:
         v = v_ne_m_s if self.ready else np.zeros(2)
         vz = vz_m_s if self.ready else 0.0
         acc = accel_ne_m_s2 if self.ready and accel_ne_m_s2 is not None else np.zeros(2)
-        self.conn.mav.send(wire.velocity_setpoint(self.conn.mav, t_s, self.system_id,
-                                                  wire.COMP_AUTOPILOT, v, vz, acc))
+        self.conn.mav.send(contract.velocity_setpoint(self.conn.mav, t_s, self.system_id,
+                                                  contract.COMP_AUTOPILOT, v, vz, acc))
         if self.phase == "prestream":
             self._stream_from = t_s if self._stream_from is None else self._stream_from
             if t_s - self._stream_from >= PX4_PRESTREAM_S:
@@ -136,5 +136,5 @@ class AutopilotLink:
         if self._pending and t_s - self._sent_at >= self.retry_s:
             self._sent_at = t_s
             command, params = self._pending
-            self.conn.mav.command_long_send(self.system_id, wire.COMP_AUTOPILOT, command, 0,
+            self.conn.mav.command_long_send(self.system_id, contract.COMP_AUTOPILOT, command, 0,
                                             *params)

@@ -23,7 +23,7 @@ import operator
 import re
 import struct
 
-# the MAVLink 2 dialect itself (slungload.wire, which imports this module, uses the same one)
+# the MAVLink 2 dialect itself (mavlink_fleet.contract, which imports this module, uses the same one)
 from pymavlink.dialects.v20 import common as mavlink
 
 try:  # pymavlink uses the same C CRC when it is installed (a dependency of ours)

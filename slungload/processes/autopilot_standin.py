@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slungload.wire import mavlink
+from mavlink_fleet.contract import mavlink
 
 ARDUPILOT_GUIDED, ARDUPILOT_LOITER = 4, 5
 PX4_MAIN_POSCTL, PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 3, 4, 6

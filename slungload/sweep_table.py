@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.sweep import MANIFEST, SweepError, load_record
+from slungload.sweep import MANIFEST, SweepError, load_record
 
 LABELS = {
     "atmosphere.turbulence.w20_m_s": "W20 (m/s)",

@@ -7,14 +7,14 @@ local processes or a Dask cluster, with tables set beside the paper's Tables 1 a
       -> run_sweep:  a backend (local process pool, or Dask) calls execute_run(spec) per run; the
                      driver writes DIR/runs/<id>.json as each result arrives, retries a failed
                      run once, prints progress on stderr
-      -> groundstation.sweep_table.write_tables: DIR/<part>.md, <part>.csv, <part>_e_mean.png
+      -> slungload.sweep_table.write_tables: DIR/<part>.md, <part>.csv, <part>_e_mean.png
 
 A sweep folder: ``sweep.json`` (the plan: mission, grid text, seeds, cells, runs with the SHA-256
 of each run's resolved mission) and ``runs/<id>.json`` (one per finished or failed run: metrics,
 resolved mission, seed, condition, attempts, errors). ``--resume`` skips every run whose record
 is ``ok`` for the same resolved mission; failed runs are tried again.
 
-Grid files (TOML; the built-in ``paper`` grid is ``groundstation/grids/paper.toml``). Keys are
+Grid files (TOML; the built-in ``paper`` grid is ``slungload/grids/paper.toml``). Keys are
 dotted paths of mission fields, quoted or not (``planner.beta`` or ``"planner.beta"``); a number
 steps into an array of tables (``zones.0.radius_m``). Any field of the mission file can be swept
 except ``seed`` and ``name``; a wrong path or value is refused by the mission's own validation,
@@ -223,7 +223,7 @@ def parse_grid(text: str, path: str = "<grid>") -> Grid:
 def load_grid(name_or_path: str) -> Grid:
     """A built-in grid by name ("paper") or a grid file by path."""
     if name_or_path in BUILTIN_GRIDS:
-        text = resources.files("groundstation.grids").joinpath(f"{name_or_path}.toml")
+        text = resources.files("slungload.grids").joinpath(f"{name_or_path}.toml")
         return parse_grid(text.read_text(), name_or_path)
     path = Path(name_or_path)
     if not path.is_file():
@@ -370,17 +370,17 @@ class SweepPlan:
 
 def mission_source(name_or_path: str) -> tuple[str, str]:
     """(TOML text, label) of a mission; the mission is loaded once, so its own errors show."""
-    from groundstation.mission import BUILTIN, load_mission
+    from slungload.mission import BUILTIN, load_mission
 
     load_mission(name_or_path)
     if name_or_path in BUILTIN:
-        text = resources.files("groundstation.missions").joinpath(f"{name_or_path}.toml")
+        text = resources.files("slungload.missions").joinpath(f"{name_or_path}.toml")
         return text.read_text(), f"{name_or_path}.toml"
     return Path(name_or_path).read_text(), name_or_path
 
 
 def _paper_rows() -> list[dict]:
-    text = resources.files("groundstation.grids").joinpath("paper_tables.csv").read_text()
+    text = resources.files("slungload.grids").joinpath("paper_tables.csv").read_text()
     lines = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
     head = lines[0].split(",")
     return [dict(zip(head, ln.split(","), strict=True)) for ln in lines[1:]]
@@ -410,7 +410,7 @@ def _describe(condition: dict[str, Any]) -> str:
 def cell_mission(base_doc: dict, changes: dict[str, Any], where: str):
     """The Mission of one cell: the base document with the changes set, read by parse_mission,
     so derived fields (delta, the planner's region) follow the changed fields."""
-    from groundstation.mission import MissionError, parse_mission
+    from slungload.mission import MissionError, parse_mission
 
     doc = copy.deepcopy(base_doc)
     for path, value in changes.items():
@@ -430,7 +430,7 @@ def plan_sweep(mission: str, grid: Grid, *, seeds: int) -> SweepPlan:
     """Resolve every cell of the grid against the mission and list the runs (cell x seed)."""
     import dataclasses
 
-    from groundstation.mission import mission_to_toml
+    from slungload.mission import mission_to_toml
 
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= 10_000:
         raise SweepError(f"--seeds = {seeds!r} must be an integer in [1, 10000]")
@@ -467,8 +467,8 @@ def execute_run(payload: dict) -> dict:
     t0 = time.perf_counter()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     try:
-        from groundstation.mission import parse_mission
-        from groundstation.runner import run_mission
+        from slungload.mission import parse_mission
+        from slungload.runner import run_mission
 
         mission = parse_mission(payload["mission_toml"], f"{payload['run_id']}.toml")
         metrics = run_mission(mission).metrics.as_dict()
@@ -910,7 +910,7 @@ def run_sweep(plan: SweepPlan, out_dir: str | Path, *, workers: int | None = Non
             backend.close()
     tables: tuple[Path, ...] = ()
     if write_tables:
-        from groundstation.sweep_table import write_tables as _write
+        from slungload.sweep_table import write_tables as _write
 
         tables = tuple(_write(out))
     wall = time.perf_counter() - t0
@@ -951,7 +951,7 @@ def _record(spec: RunSpec, status: str, result: dict | None, attempts: int,
 
 def report_sweep(path: str | Path) -> list[Path]:
     """Redraw a sweep folder's tables and heat maps from its saved results."""
-    from groundstation.sweep_table import write_tables
+    from slungload.sweep_table import write_tables
 
     if not is_sweep_dir(path):
         raise SweepError(f"{path} holds no {MANIFEST} (not a sweep folder)")

@@ -40,16 +40,17 @@ from typing import Any
 
 import numpy as np
 
+from common.airframe import VehicleParams
+from common.validation import check_positive, check_range, check_vector
 from groundstation.formation import FormationParams
 from groundstation.metrics import CompletionCriteria
 from groundstation.obstacles import NoFlyZone, delta_from_tube
-from groundstation.planner import PlannerParams
+from groundstation.planner_params import PlannerParams
 from groundstation.trajectory import CircleTrajectory
 from onboard.inner_loop import InnerLoopParams
 from onboard.mpc_params import MpcParams
 from vehicle_sim.atmosphere import AtmosphereConfig
-from vehicle_sim.params import PayloadParams, VehicleParams, WireParams, WorldConfig
-from vehicle_sim.validation import check_positive, check_range, check_vector
+from vehicle_sim.params import PayloadParams, WireParams, WorldConfig
 
 BUILTIN = ("paper-obstacles", "klausen-circle")
 
@@ -289,7 +290,7 @@ def parse_mission(text: str, path: str = "<mission>") -> Mission:
 def load_mission(name_or_path: str) -> Mission:
     """A built-in mission by name, or a mission file by path."""
     if name_or_path in BUILTIN:
-        text = resources.files("groundstation.missions").joinpath(f"{name_or_path}.toml")
+        text = resources.files("slungload.missions").joinpath(f"{name_or_path}.toml")
         return parse_mission(text.read_text(), f"{name_or_path}.toml")
     path = Path(name_or_path)
     if not path.is_file():
@@ -302,7 +303,7 @@ def builtin_missions() -> list[tuple[str, str]]:
     """(name, first comment line) of each built-in mission."""
     out = []
     for name in BUILTIN:
-        text = resources.files("groundstation.missions").joinpath(f"{name}.toml").read_text()
+        text = resources.files("slungload.missions").joinpath(f"{name}.toml").read_text()
         first = next((ln.lstrip("# ").strip() for ln in text.splitlines()
                       if ln.startswith("#")), "")
         out.append((name, first))

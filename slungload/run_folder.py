@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.figures import draw_run
-from groundstation.mission import Mission, mission_to_toml
+from slungload.figures import draw_run
+from slungload.mission import Mission, mission_to_toml
 
 
 def run_meta(mission: Mission) -> dict:
@@ -60,7 +60,7 @@ def beta_paths(mission: Mission, betas=(1e-3, 1e-5)) -> dict[str, np.ndarray]:
 
 def draw_beta_study(mission: Mission, out: Path) -> Path:
     """Figure 7 of the paper: the reference paths for beta = 1e-3 and 1e-5 over the zones."""
-    from groundstation.figures import draw_reference_paths
+    from slungload.figures import draw_reference_paths
 
     zones = [(np.asarray(z.centre_ne_m), z.radius_m) for z in mission.zones]
     return draw_reference_paths(beta_paths(mission), zones, mission.world.vehicle.radius_m,

@@ -2,7 +2,7 @@
 and the inner loop, with two possible links for its commands:
 
 - SITL: ODOMETRY in from the physics, HIL_ACTUATOR_CONTROLS (motor commands) out, inner loop here;
-- a real autopilot (``onboard.autopilot_link``): its own estimate in, the MPC's velocity
+- a real autopilot (``slungload.processes.autopilot_link``): its own estimate in, the MPC's velocity
   reference out, the autopilot's loops replace our inner loop.
 
 Way-points come from the ground station as SET_POSITION_TARGET_LOCAL_NED stamped with their
@@ -25,20 +25,20 @@ import time
 
 import numpy as np
 
+from common.airframe import VehicleParams
+from mavlink_fleet import codec, contract, transport
+from mavlink_fleet.contract import mavlink
 from onboard.flight_controller import OuterLoop, OuterResult
 from onboard.inner_loop import InnerLoopBank, InnerLoopParams, VehicleMeasurement
 from onboard.mpc_params import MpcParams
 from onboard.outer_worker import OuterWorker
 from onboard.waypoint_buffer import WaypointBuffer
-from slungload import wire
-from slungload.wire import mavlink
-from vehicle_sim.params import VehicleParams
 
 STATUS_CODE = {"optimal": 0.0, "soft": 1.0, "fallback": 2.0}
 
 
 class OnboardNode:
-    def __init__(self, uav_id: int, link: wire.Link, *, mpc: MpcParams, inner: InnerLoopParams,
+    def __init__(self, uav_id: int, link: transport.Link, *, mpc: MpcParams, inner: InnerLoopParams,
                  vehicle: VehicleParams, gravity_m_s2: float, altitude_m: float,
                  physics_addr: tuple[str, int], gcs_addr: tuple[str, int],
                  lockstep: bool = True, waypoint_wait_s: float = 20.0,
@@ -90,18 +90,18 @@ class OnboardNode:
         return time.perf_counter() - t0
 
     # -- receiving ----------------------------------------------------------------------------
-    def _handle(self, msg) -> wire.VehicleTruth | None:
+    def _handle(self, msg) -> contract.VehicleTruth | None:
         kind = msg.get_type()
         if kind == "ODOMETRY":
             if msg.get_srcSystem() == self.id:
-                return wire.parse_odometry(msg)
+                return contract.parse_odometry(msg)
             return None
         tgt_sys = getattr(msg, "target_system", None)
         tgt_comp = getattr(msg, "target_component", None)
-        if tgt_sys != self.id or tgt_comp not in (wire.COMP_ONBOARD, 0):
+        if tgt_sys != self.id or tgt_comp not in (contract.COMP_ONBOARD, 0):
             return None  # a udpin socket fans writes out to every peer: not for us
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
-            if msg.type_mask == wire.WAYPOINT_TYPE_MASK:
+            if msg.type_mask == contract.WAYPOINT_TYPE_MASK:
                 self.buffer.put(msg.time_boot_ms * 1e-3, np.array([msg.x, msg.y]))
         elif kind == "COMMAND_LONG":
             result = mavlink.MAV_RESULT_ACCEPTED
@@ -123,7 +123,7 @@ class OnboardNode:
                                                             msg.get_srcComponent()), self.gcs)
         return None
 
-    def _poll(self, timeout_s: float) -> wire.VehicleTruth | None:
+    def _poll(self, timeout_s: float) -> contract.VehicleTruth | None:
         newest = None
         if self.autopilot is not None:
             newest = self._poll_autopilot()
@@ -141,7 +141,7 @@ class OnboardNode:
                 newest = s
         return newest
 
-    def _poll_autopilot(self) -> wire.VehicleTruth | None:
+    def _poll_autopilot(self) -> contract.VehicleTruth | None:
         """The autopilot's messages: its state (LOCAL_POSITION_NED), heartbeats and acks."""
         newest = None
         while (msg := self.autopilot.conn.recv_msg()) is not None:
@@ -151,7 +151,7 @@ class OnboardNode:
             if kind == "LOCAL_POSITION_NED":
                 t = msg.time_boot_ms * 1e-3
                 q = self._ap_quat if self._ap_quat is not None else np.array([1.0, 0, 0, 0])
-                newest = wire.VehicleTruth(t, np.array([msg.x, msg.y, msg.z]),
+                newest = contract.VehicleTruth(t, np.array([msg.x, msg.y, msg.z]),
                                            np.array([msg.vx, msg.vy, msg.vz]), q, np.zeros(3))
             elif kind == "ATTITUDE_QUATERNION":
                 self._ap_quat = np.array([msg.q1, msg.q2, msg.q3, msg.q4])
@@ -174,7 +174,7 @@ class OnboardNode:
             else:
                 state = mavlink.MAV_STATE_STANDBY if self.ready else mavlink.MAV_STATE_BOOT
             base = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
-            self.link.send(wire.heartbeat(self.link.mav, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+            self.link.send(contract.heartbeat(self.link.mav, mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                                           mavlink.MAV_AUTOPILOT_INVALID, base_mode=base,
                                           state=state), self.gcs)
 
@@ -187,7 +187,7 @@ class OnboardNode:
                 self.worker.close()
 
     def _run(self) -> None:
-        pending: wire.VehicleTruth | None = None
+        pending: contract.VehicleTruth | None = None
         while not self.done:
             self._heartbeat()
             if self.worker is not None:
@@ -207,14 +207,14 @@ class OnboardNode:
             self._step(pending)
             pending = None
 
-    def _step(self, s: wire.VehicleTruth) -> None:
+    def _step(self, s: contract.VehicleTruth) -> None:
         t = s.time_s
         if t <= self._last_t + 1e-9 and self._stepped:  # a re-sent state: repeat the answer,
             if abs(t - self._last_t) < 1e-9:  # never re-run the step
                 if self.autopilot is not None:
                     self.autopilot.update(t, *self._last_setpoint)
                 elif self._last_cmd is not None:
-                    self.link.send(wire.actuators(self.link.mav, t, self._last_cmd),
+                    self.link.send(contract.actuators(self.link.mav, t, self._last_cmd),
                                    self.physics)
             return
         self._last_t = t
@@ -243,11 +243,11 @@ class OnboardNode:
             self.worker.submit(t, self._measurement(s), self.buffer.window(t))
 
     @staticmethod
-    def _measurement(s: wire.VehicleTruth) -> VehicleMeasurement:
+    def _measurement(s: contract.VehicleTruth) -> VehicleMeasurement:
         return VehicleMeasurement(s.position_ned_m, s.velocity_ned_m_s, s.quat_wxyz,
                                   s.rate_frd_rad_s)
 
-    def _outer_step(self, t: float, s: wire.VehicleTruth, k: int) -> None:
+    def _outer_step(self, t: float, s: contract.VehicleTruth, k: int) -> None:
         """Lockstep: the outer step in line, at its instant."""
         self._last_outer_k = k
         self._publish_outer(self.outer.outer_step(t, self._measurement(s), self.buffer.window(t)))
@@ -256,15 +256,15 @@ class OnboardNode:
         """The outer step's status, solve time and nominal prediction to the GCS, in one
         datagram."""
         link, t = self.link, res.time_s
-        link.queue(wire.named_float(link.mav, t, "mpc_stat",
+        link.queue(contract.named_float(link.mav, t, "mpc_stat",
                                     STATUS_CODE.get(res.mpc.status, 2.0)), self.gcs)
-        link.queue(wire.named_float(link.mav, t, "mpc_ms", res.mpc.solve_time_s * 1e3), self.gcs)
+        link.queue(contract.named_float(link.mav, t, "mpc_ms", res.mpc.solve_time_s * 1e3), self.gcs)
         # for viewers: where the MPC means to fly this UAV (x^, north and east)
-        link.queue(wire.mpc_prediction(link.mav, t, self.id, res.mpc.nominal_states[:, [0, 2]]),
+        link.queue(contract.mpc_prediction(link.mav, t, self.id, res.mpc.nominal_states[:, [0, 2]]),
                    self.gcs)
         link.flush()
 
-    def _answer(self, t: float, s: wire.VehicleTruth, v_ref: np.ndarray,
+    def _answer(self, t: float, s: contract.VehicleTruth, v_ref: np.ndarray,
                 acc: np.ndarray) -> None:
         """Motor commands (SITL) or a velocity setpoint (autopilot) for the state at t."""
         if self.autopilot is not None:  # the autopilot's loops fly the velocity reference
@@ -278,7 +278,7 @@ class OnboardNode:
                               s.quat_wxyz.reshape(1, 4), s.rate_frd_rad_s.reshape(1, 3),
                               v_ref.reshape(1, 2), acc.reshape(1, 2), self.altitude, self.yaw)
         self._last_cmd = cmd[0].copy()
-        self.link.send(wire.actuators(self.link.mav, t, self._last_cmd), self.physics)
+        self.link.send(contract.actuators(self.link.mav, t, self._last_cmd), self.physics)
 
     def _await_waypoint(self, target_time_s: float) -> None:
         k = self.buffer.step_of(target_time_s)
@@ -295,16 +295,16 @@ def warm_up_inner_path(inner: InnerLoopBank, altitude_m: float, uav_id: int = 1)
     compiles on a function's first call, or loads it from its cache): a state packed and parsed
     as the physics sends it, the inner loop on it, the motor command packed and parsed.
     ``inner`` is not changed."""
-    mav = mavlink.MAVLink(None, srcSystem=uav_id, srcComponent=wire.COMP_AUTOPILOT)
-    truth = wire.VehicleTruth(0.0, np.array([0.0, 0.0, -altitude_m]), np.zeros(3),
+    mav = mavlink.MAVLink(None, srcSystem=uav_id, srcComponent=contract.COMP_AUTOPILOT)
+    truth = contract.VehicleTruth(0.0, np.array([0.0, 0.0, -altitude_m]), np.zeros(3),
                               np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
-    (msg,) = wire.parse_datagram(wire.odometry(mav, truth).pack(mav))
-    s = wire.parse_odometry(msg)
+    (msg,) = codec.parse_datagram(contract.odometry(mav, truth).pack(mav))
+    s = contract.parse_odometry(msg)
     cmd = copy.deepcopy(inner).step(
         s.position_ned_m.reshape(1, 3), s.velocity_ned_m_s.reshape(1, 3),
         s.quat_wxyz.reshape(1, 4), s.rate_frd_rad_s.reshape(1, 3), np.zeros((1, 2)),
         np.zeros((1, 2)), np.array([altitude_m]), np.zeros(1))
-    wire.parse_datagram(wire.actuators(mav, 0.0, cmd[0]).pack(mav))
+    codec.parse_datagram(contract.actuators(mav, 0.0, cmd[0]).pack(mav))
 
 
 def log(uav_id: int, text: str) -> None:

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from groundstation.mission import Mission
 from groundstation.progress import ProgressMonitor
+from slungload.mission import Mission
 
 SETTLE_S = 3.0  # after the reference reaches its end, time allowed for the payload to arrive
 

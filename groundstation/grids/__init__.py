@@ -1,2 +1,0 @@
-"""Built-in sweep grids (TOML, read by ``groundstation.sweep.load_grid``) and the paper's Tables 1
-and 2 (``paper_tables.csv``) that the sweep's tables are compared with."""

@@ -1,1 +1,0 @@
-"""The built-in mission files (TOML), loaded by ``groundstation.mission.load_mission``."""
