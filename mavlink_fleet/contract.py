@@ -73,23 +73,60 @@ PARAM_TURBULENCE = "TURB_W20"  # physics parameter (system 100): Von Karman W20,
 CMD_TRIGGER_GUST = mavlink.MAV_CMD_USER_1  # to system 100: params 1-3 amplitude NED m/s, 4 length m
 TELEMETRY_HZ = 50.0  # vehicle and payload telemetry to the GCS (an autopilot streams 10-50 Hz)
 PORT_STANDIN_BASE = 14800  # stand-in autopilot of UAV i (inside the physics process)
+# NAMED_VALUE_FLOAT names (at most 10 characters)
+NAME_TENSION_PREFIX = "tens"  # physics (100.1): "tens<i>", wire i's tension, N
+NAME_TURBULENCE = "turb_w20"  # physics (100.1): the turbulence W20 it applies, m/s
 NAME_LATE_COMMANDS = "late_cmds"  # physics (100.1), free-running: late motor commands so far
+NAME_MPC_STATUS = "mpc_stat"  # onboard (i.191): the outer step's onboard.mpc_status code
+NAME_MPC_SOLVE_MS = "mpc_ms"  # onboard (i.191): the outer step's solve time, ms
+
+
+def tension_name(uav_id: int) -> str:
+    """The NAMED_VALUE_FLOAT name of wire ``uav_id``'s tension (1-based)."""
+    return f"{NAME_TENSION_PREFIX}{uav_id}"
+
+
+def tension_wire(name: str, n_uavs: int) -> int | None:
+    """The 1-based wire of a tension name ("tens3" -> 3), or None for any other name, a wire
+    out of 1..n_uavs included ("tensX", "tens0", "tens+1" are not tensions)."""
+    digits = name[len(NAME_TENSION_PREFIX):]
+    if not name.startswith(NAME_TENSION_PREFIX) or not (digits.isascii() and digits.isdigit()):
+        return None
+    i = int(digits)
+    return i if 1 <= i <= n_uavs else None
 
 
 @dataclass(frozen=True)
 class Ports:
-    """The UDP ports of one SITL fleet on one host; ``offset`` shifts them all (two fleets)."""
+    """Every UDP port of one SITL fleet on one host; ``shifted(offset)`` moves them all, so that
+    two fleets can share a host (``--port-offset``)."""
 
     physics: int = PORT_PHYSICS
     gcs: int = PORT_GCS
     onboard_base: int = PORT_ONBOARD_BASE
+    gcs_forward: int = PORT_GCS_FORWARD  # QGroundControl / MAVProxy listen here
+    web: int = PORT_WEB  # the web view listens here (the ground station forwards to it)
+    standin_base: int = PORT_STANDIN_BASE
 
     def onboard(self, uav_id: int) -> int:
         return self.onboard_base + uav_id
 
+    def standin(self, uav_id: int) -> int:
+        """The stand-in autopilot of UAV ``uav_id`` (inside the physics process)."""
+        return self.standin_base + uav_id
+
+    def all(self, n_uavs: int) -> list[int]:
+        """Every port a fleet of ``n_uavs`` binds or sends to."""
+        return [self.physics, self.gcs, self.gcs_forward, self.web,
+                *(self.onboard(i) for i in range(1, n_uavs + 1)),
+                *(self.standin(i) for i in range(1, n_uavs + 1))]
+
     @classmethod
     def shifted(cls, offset: int) -> Ports:
-        return cls(PORT_PHYSICS + offset, PORT_GCS + offset, PORT_ONBOARD_BASE + offset)
+        base = cls()
+        return cls(*(getattr(base, f) + offset for f in
+                     ("physics", "gcs", "onboard_base", "gcs_forward", "web", "standin_base")))
+
 
 WAYPOINT_TYPE_MASK = (
     mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE

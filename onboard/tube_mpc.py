@@ -73,11 +73,11 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from onboard.mpc_params import MpcParams
+from onboard.mpc_status import MpcStatus
 from onboard.nominal_model import INPUT_DIM, STATE_DIM
 from onboard.reference_layer import ReferenceTrajectory
 from onboard.sets import TubeSets, build_tube_sets
 
-STATUSES = ("optimal", "soft", "fallback")
 BACKENDS = ("direct", "cvxpy")
 
 
@@ -88,7 +88,7 @@ class MpcStep:
     input_ne_m_s2: np.ndarray  # (2,) applied acceleration u_t of (26)
     nominal_states: np.ndarray  # (N+1, 4) x̂_{t..t+N}
     nominal_inputs: np.ndarray  # (N, 2) û_{t..t+N-1}
-    status: str  # "optimal" | "soft" | "fallback"
+    status: MpcStatus
     solve_time_s: float  # wall time of this call (parameter update, solves, control law)
 
 
@@ -360,14 +360,14 @@ class TubeMpc:
                 np.zeros(INPUT_DIM),
                 np.zeros((n1, STATE_DIM)),
                 np.zeros((n2, INPUT_DIM)),
-                "fallback",
+                MpcStatus.FALLBACK,
                 time.perf_counter() - t0,
             )
         finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(x_ref_m)))
         finite = finite and bool(np.all(np.isfinite(u_ref_m)))
         if finite:
             x_ref, u_ref = x_ref_m.reshape(-1), u_ref_m.reshape(-1)
-            for prog, status in ((self.hard, "optimal"), (self.soft, "soft")):
+            for prog, status in ((self.hard, MpcStatus.OPTIMAL), (self.soft, MpcStatus.SOFT)):
                 try:
                     result = self._solve(prog, x, x_ref, u_ref)
                 except Exception:  # noqa: BLE001 - a solver error must not stop the vehicle
@@ -376,7 +376,7 @@ class TubeMpc:
                     xs, us = result
                     u = us[0] + k @ (x - xs[0])
                     if np.all(np.isfinite(u)):
-                        if status == "soft":
+                        if status is MpcStatus.SOFT:
                             self.soft_steps += 1
                         return MpcStep(u, xs, us, status, time.perf_counter() - t0)
         # Fallback: the auxiliary law on the reference, u = ũ_t + K (x_t - x̃_t).
@@ -388,6 +388,6 @@ class TubeMpc:
             np.asarray(u, dtype=float),
             x_ref_m.copy(),
             u_ref_m.copy(),
-            "fallback",
+            MpcStatus.FALLBACK,
             time.perf_counter() - t0,
         )

@@ -28,8 +28,6 @@ from vehicle_sim import dynamics as dyn
 from vehicle_sim.atmosphere import Atmosphere
 from vehicle_sim.world import World, equilibrium_hover, formation_initial_state
 
-STATUS_CODE = {"optimal": 0, "soft": 1, "fallback": 2}
-
 
 def make_source(mission: Mission):
     if mission.trajectory is not None:
@@ -164,7 +162,7 @@ def run_mission(mission: Mission, *, progress: Callable[[str], None] | None = No
         for i in range(m):
             meas = VehicleMeasurement(pos[i], vel[i], quat[i], rate[i])
             res = controllers[i].outer_step(t, meas, buffers[i].window(t))
-            statuses.append(STATUS_CODE.get(res.mpc.status, 2))
+            statuses.append(int(res.mpc.status))
             solves.append(res.mpc.solve_time_s)
             _, v0[i], acc[i] = controllers[i].ramp
         timers["mpc"] += time.perf_counter() - t0

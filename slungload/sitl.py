@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mavlink_fleet import contract
 from slungload.event_log import EventTail, names_text
 from slungload.mission import Mission, mission_to_toml
 from slungload.processes.commands import clock_text
@@ -163,6 +164,7 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
     mission_file.write_text(mission_to_toml(mission))
     precompile(mission, log)
     common = ["--mission", str(mission_file), "--port-offset", str(port_offset)]
+    ports = contract.Ports.shifted(port_offset)
     children: list[Child] = []
     story = StoryTeller(out_dir / "events.jsonl", speed=speed, free_running=free_running,
                         launched_unix_s=launched, log=log)
@@ -179,18 +181,16 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
             if free_running:
                 argv.append("--free-running")
             if standin:
-                argv += ["--autopilot", f"udpout:127.0.0.1:{_standin_port(port_offset, i)}"]
+                argv += ["--autopilot", f"udpout:127.0.0.1:{ports.standin(i)}"]
             children.append(_spawn(f"onboard {i}", argv, log_dir))
         gcs = ["gcs", *common, "--out", str(out_dir)]
-        from mavlink_fleet import contract
-
-        gcs += ["--forward", f"127.0.0.1:{contract.PORT_GCS_FORWARD + port_offset}"]
+        gcs += ["--forward", f"127.0.0.1:{ports.gcs_forward}"]
         if web_port is not None:
-            gcs += ["--forward", f"127.0.0.1:{contract.PORT_WEB + port_offset}"]
+            gcs += ["--forward", f"127.0.0.1:{ports.web}"]
             children.append(_spawn("web", ["web", "--port", str(web_port), "--listen",
-                                           f"127.0.0.1:{contract.PORT_WEB + port_offset}",
+                                           f"127.0.0.1:{ports.web}",
                                            "--physics",
-                                           f"127.0.0.1:{contract.Ports.shifted(port_offset).physics}",
+                                           f"127.0.0.1:{ports.physics}",
                                            "--mission", str(mission_file)], log_dir,
                                    essential=False))
             log(f"sitl: web view on http://127.0.0.1:{web_port}")
@@ -220,9 +220,3 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
     if not metrics_path.is_file():
         raise SitlError(f"the ground station wrote no metrics:\n{ground.tail()}")
     return json.loads(metrics_path.read_text())
-
-
-def _standin_port(port_offset: int, uav_id: int) -> int:
-    from mavlink_fleet import contract
-
-    return contract.PORT_STANDIN_BASE + port_offset + uav_id

@@ -60,7 +60,7 @@ def main_web(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     info = SceneInfo.from_mission(mission)
     listen = contract.parse_addr(args.listen) if args.listen else (
-        contract.HOST, contract.PORT_WEB + args.port_offset)
+        contract.HOST, contract.Ports.shifted(args.port_offset).web)
     physics = contract.parse_addr(args.physics) if args.physics else (
         contract.HOST, contract.Ports.shifted(args.port_offset).physics)
     state = LiveState(info)

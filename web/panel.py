@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
+from onboard.mpc_status import MpcStatus
 from web.frame import Frame, SceneInfo
 from web.geometry import tension_colours, tension_scale_css, uav_colour
 
@@ -69,8 +70,7 @@ class Panel:
         w20 = _fmt(frame.turbulence_w20_m_s, "m/s", 1)
         mpc = frame.mpc_status
         mpc_text = ("–" if not np.isfinite(mpc).any() else
-                    f"{int(np.sum(mpc == 0))} optimal, {int(np.sum(mpc == 1))} soft, "
-                    f"{int(np.sum(mpc == 2))} fallback")
+                    ", ".join(f"{int(np.sum(mpc == s))} {s.name.lower()}" for s in MpcStatus))
         rows = [
             ("sim time", f"{frame.time_s:.2f} s"), (speed_label, speed),
             ("E", _fmt(frame.e_m, "m", 3)), ("E_mean", _fmt(frame.e_mean_m, "m", 3)),

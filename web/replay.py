@@ -116,8 +116,9 @@ class Recording:
                                      np.array([msg.q1, msg.q2, msg.q3, msg.q4]))
             elif kind == "NAMED_VALUE_FLOAT" and sysid == contract.SYS_PAYLOAD:
                 name = msg.name.rstrip("\x00")
-                if name.startswith("tens") and name[4:].isdigit() and 1 <= int(name[4:]) <= m:
-                    rec.wire_tension(int(name[4:]) - 1, msg.time_boot_ms, msg.value)
+                wire_i = contract.tension_wire(name, m)
+                if wire_i is not None:
+                    rec.wire_tension(wire_i - 1, msg.time_boot_ms, msg.value)
             elif (kind == "SET_POSITION_TARGET_LOCAL_NED" and sysid == contract.SYS_GCS
                   and msg.type_mask == contract.WAYPOINT_TYPE_MASK and 1 <= msg.target_system <= m):
                 row = wps.setdefault(msg.time_boot_ms, np.full((m, 2), np.nan))

@@ -120,15 +120,14 @@ class LiveState:
     def _on_named(self, sysid: int, comp: int, name: str, value: float) -> None:
         m = self.info.n_uavs
         if sysid == contract.SYS_PAYLOAD:
-            if name.startswith("tens") and name[4:].isdigit():
-                i = int(name[4:]) - 1
-                if 0 <= i < m:
-                    self._tension[i] = value
-            elif name == "turb_w20":
+            wire_i = contract.tension_wire(name, m)
+            if wire_i is not None:
+                self._tension[wire_i - 1] = value
+            elif name == contract.NAME_TURBULENCE:
                 self._w20 = value
             elif name == contract.NAME_LATE_COMMANDS and math.isfinite(value) and value >= 0:
                 self._late = int(value)
-        elif comp == contract.COMP_ONBOARD and 1 <= sysid <= m and name == "mpc_stat":
+        elif comp == contract.COMP_ONBOARD and 1 <= sysid <= m and name == contract.NAME_MPC_STATUS:
             self._mpc[sysid - 1] = value
 
     def _on_waypoint(self, i: int, t_ms: int, ne: np.ndarray) -> None:

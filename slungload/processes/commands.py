@@ -84,7 +84,7 @@ def main_physics(args) -> int:
         # the stand-in autopilots' own loops: velocity and attitude control of every UAV
         loops = InnerLoopBank(mission.inner, mission.world.vehicle, mission.world.n_uavs,
                               gravity_m_s2=mission.world.gravity_m_s2)
-        standin_links = [transport.Link(contract.PORT_STANDIN_BASE + args.port_offset + i,
+        standin_links = [transport.Link(ports.standin(i),
                                    src_system=i, src_component=contract.COMP_AUTOPILOT, host=host)
                          for i in range(1, mission.world.n_uavs + 1)]
     speed = math.inf if args.lockstep else args.speed

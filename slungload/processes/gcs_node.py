@@ -21,6 +21,7 @@ import numpy as np
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from mavlink_fleet import contract, transport
 from mavlink_fleet.contract import mavlink
+from onboard.mpc_status import MpcStatus
 from slungload.event_log import EventLog, names_text
 from slungload.mission import Mission
 from slungload.mission_end import MissionJudge
@@ -151,13 +152,13 @@ class GroundStation:
                                       np.array([msg.q1, msg.q2, msg.q3, msg.q4]))
         elif kind == "NAMED_VALUE_FLOAT":
             name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode()
-            if sysid == contract.SYS_PAYLOAD and name.startswith("tens"):
-                i = int(name[4:]) - 1
-                if 0 <= i < self.m:
-                    self.rec.wire_tension(i, msg.time_boot_ms, msg.value)
-            elif comp == contract.COMP_ONBOARD and name == "mpc_stat":
-                self.mpc_soft += int(msg.value == 1.0)
-                self.mpc_fallback += int(msg.value == 2.0)
+            wire_i = contract.tension_wire(name, self.m)
+            if sysid == contract.SYS_PAYLOAD and wire_i is not None:
+                self.rec.wire_tension(wire_i - 1, msg.time_boot_ms, msg.value)
+            elif comp == contract.COMP_ONBOARD and name == contract.NAME_MPC_STATUS:
+                status = MpcStatus.from_code(msg.value)
+                self.mpc_soft += int(status is MpcStatus.SOFT)
+                self.mpc_fallback += int(status is MpcStatus.FALLBACK)
 
     def _process_state(self, name: str, status: int) -> None:
         state = STATE_NAMES.get(status, f"status {status}")

@@ -34,8 +34,6 @@ from onboard.mpc_params import MpcParams
 from onboard.outer_worker import OuterWorker
 from onboard.waypoint_buffer import WaypointBuffer
 
-STATUS_CODE = {"optimal": 0.0, "soft": 1.0, "fallback": 2.0}
-
 
 class OnboardNode:
     def __init__(self, uav_id: int, link: transport.Link, *, mpc: MpcParams, inner: InnerLoopParams,
@@ -256,9 +254,10 @@ class OnboardNode:
         """The outer step's status, solve time and nominal prediction to the GCS, in one
         datagram."""
         link, t = self.link, res.time_s
-        link.queue(contract.named_float(link.mav, t, "mpc_stat",
-                                    STATUS_CODE.get(res.mpc.status, 2.0)), self.gcs)
-        link.queue(contract.named_float(link.mav, t, "mpc_ms", res.mpc.solve_time_s * 1e3), self.gcs)
+        link.queue(contract.named_float(link.mav, t, contract.NAME_MPC_STATUS,
+                                    float(res.mpc.status)), self.gcs)
+        link.queue(contract.named_float(link.mav, t, contract.NAME_MPC_SOLVE_MS,
+                                        res.mpc.solve_time_s * 1e3), self.gcs)
         # for viewers: where the MPC means to fly this UAV (x^, north and east)
         link.queue(contract.mpc_prediction(link.mav, t, self.id, res.mpc.nominal_states[:, [0, 2]]),
                    self.gcs)

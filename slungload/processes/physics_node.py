@@ -119,13 +119,13 @@ class PhysicsNode:
             link.queue(contract.local_position(link.mav, t, s.payload_position_ned_m,
                                            s.payload_velocity_ned_m_s), self.gcs)
             for i in range(self.m):
-                link.queue(contract.named_float(link.mav, t, f"tens{i + 1}", s.wire_tension_n[i]),
+                link.queue(contract.named_float(link.mav, t, contract.tension_name(i + 1), s.wire_tension_n[i]),
                            self.gcs)
         beat = time.monotonic()
         if beat - self._last_beat >= 1.0 and self.gcs is not None:
             self._last_beat = beat
             link.mav.srcSystem, link.mav.srcComponent = contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT
-            link.queue(contract.named_float(link.mav, t, "turb_w20",
+            link.queue(contract.named_float(link.mav, t, contract.NAME_TURBULENCE,
                                         self.world.atmosphere.config.turbulence.w20_m_s), self.gcs)
             if not self.lockstep:  # free-running: the late motor commands so far
                 link.queue(contract.named_float(link.mav, t, contract.NAME_LATE_COMMANDS,
@@ -459,7 +459,7 @@ def warm_up_step_path(world: World, motor_commands: np.ndarray, standin_loops=No
                              v_body[0]),
                contract.local_position(mav, t, s.uav_position_ned_m[0], s.uav_velocity_ned_m_s[0]),
                contract.attitude_quaternion(mav, t, s.uav_quat_wxyz[0], s.uav_rate_frd_rad_s[0]),
-               contract.named_float(mav, t, "tens1", s.wire_tension_n[0]),
+               contract.named_float(mav, t, contract.tension_name(1), s.wire_tension_n[0]),
                contract.actuators(mav, t, motor_commands[0])]
     for msg in packets:
         codec.parse_datagram(msg.pack(mav))

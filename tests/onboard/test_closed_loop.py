@@ -8,6 +8,8 @@ from collections import Counter
 import numpy as np
 from closed_loop import fly_solo
 
+from onboard.mpc_status import MpcStatus
+
 SIDE_M, SPEED_M_S, RAMP_S = 20.0, 2.0, 2.0
 ORIGIN = np.array([20.0, 20.0])
 CORNERS = np.array([(0, 0), (SIDE_M, 0), (SIDE_M, SIDE_M), (0, SIDE_M)], dtype=float)
@@ -37,7 +39,7 @@ def test_square_at_2_m_s_tracked_within_0_3_m_on_the_legs():
           f"altitude error {np.max(np.abs(run.altitude_m - 10.0)):.4f} m")
     assert err[on_leg].max() < 0.3
     assert np.max(np.abs(run.altitude_m - 10.0)) < 0.1
-    assert Counter(run.statuses) == {"optimal": len(run.statuses)}
+    assert Counter(run.statuses) == {MpcStatus.OPTIMAL: len(run.statuses)}
     assert run.outer.mpc.soft_steps == 0 and run.outer.mpc.fallback_steps == 0
 
 
@@ -51,9 +53,9 @@ def test_infeasible_start_is_flown_out_of_with_counted_soft_steps():
     err = np.linalg.norm(run.position_ne_m - run.reference_ne_m, axis=1)
     counts = Counter(run.statuses)
     print(f"infeasible start: {counts}, final error {err[-1]:.3f} m")
-    assert counts["soft"] >= 1
-    assert run.outer.mpc.soft_steps == counts["soft"]
-    assert all(s == "optimal" for s in run.statuses[:10])  # before the shove
+    assert counts[MpcStatus.SOFT] >= 1
+    assert run.outer.mpc.soft_steps == counts[MpcStatus.SOFT]
+    assert all(s == MpcStatus.OPTIMAL for s in run.statuses[:10])  # before the shove
     # afterwards it converges and the hard problem is feasible again
     assert err[-10:].max() < 0.1
-    assert all(s == "optimal" for s in run.statuses[-10:])
+    assert all(s == MpcStatus.OPTIMAL for s in run.statuses[-10:])

@@ -7,6 +7,7 @@ import pytest
 
 from onboard.bench_control import waypoint_buffer
 from onboard.mpc_params import MpcParams
+from onboard.mpc_status import MpcStatus
 from onboard.nominal_model import NominalModel
 from onboard.reference_layer import ReferenceLayer, feedforward
 from onboard.tube_mpc import TubeMpc
@@ -150,7 +151,7 @@ def test_closed_loop_on_the_ramp_tracks_the_way_points():
         w = ramp_buffer(k)
         errors.append(np.linalg.norm(x[[0, 2]] - w[0]))
         step = mpc.step(x, layer.step(w))
-        assert step.status == "optimal"
+        assert step.status == MpcStatus.OPTIMAL
         x = MODEL.step(x, step.input_ne_m_s2)
     print(f"closed loop on the 2 m/s ramp: steady error {max(errors[60:]):.2e} m")
     assert max(errors[60:]) < 0.01

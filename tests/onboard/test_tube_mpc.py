@@ -10,6 +10,7 @@ import pytest
 
 from onboard.bench_control import bench_mpc, waypoint_buffer
 from onboard.mpc_params import MpcParams
+from onboard.mpc_status import MpcStatus
 from onboard.nominal_model import NominalModel
 from onboard.reference_layer import ReferenceLayer, ReferenceTrajectory
 from onboard.sets import build_tube_sets
@@ -90,7 +91,7 @@ def test_inactive_constraints_give_the_lq_tracking_solution(backend):
         x_ref = rng.normal([50.0, 0.0, 50.0, 0.0], [5.0, 2.0, 5.0, 2.0], (N + 1, 4))
         u_ref = rng.normal(0.0, 1.0, (N, 2))
         step = mpc.step(x0, ReferenceTrajectory(x_ref, u_ref))
-        assert step.status == "optimal"
+        assert step.status == MpcStatus.OPTIMAL
         expected = lq_tracking_batch(sets, x0, x_ref, u_ref)
         np.testing.assert_allclose(step.nominal_inputs, expected, atol=1e-6)
         np.testing.assert_allclose(step.input_ne_m_s2, expected[0], atol=1e-6)
@@ -130,7 +131,7 @@ def test_velocity_constraint_holds_and_is_active():
     v_max = mpc.sets.x_hat.h[1]  # upper bound of north velocity in X̂
     ref = consistent_reference([20.0, 6.0, 50.0, 0.0], np.zeros((N, 2)))  # 6 m/s > 5 m/s
     step = mpc.step(ref.states[0], ref)
-    assert step.status == "optimal"
+    assert step.status == MpcStatus.OPTIMAL
     v = step.nominal_states[1 : N - 1, 1]
     assert np.all(v <= v_max + 1e-7)
     assert np.max(v) == pytest.approx(v_max, abs=1e-5)
@@ -143,7 +144,7 @@ def test_position_constraint_holds_and_is_active():
     p_min = -mpc.sets.x_hat.h[4]  # lower bound of north position in X̂
     ref = consistent_reference([-1.0, 0.0, 50.0, 0.0], np.zeros((N, 2)))  # outside X
     step = mpc.step(np.array([1.0, 0.0, 50.0, 0.0]), ref)
-    assert step.status == "optimal"
+    assert step.status == MpcStatus.OPTIMAL
     p = step.nominal_states[1 : N - 1, 0]
     assert np.all(p >= p_min - 1e-7)
     assert np.min(p) == pytest.approx(p_min, abs=1e-5)
@@ -153,7 +154,7 @@ def test_delta_z_constraint_holds_and_is_active(mpc_direct):
     ref = consistent_reference([50.0, 1.0, 50.0, 0.0], np.zeros((N, 2)))
     x0 = ref.states[0] + np.array([0.8, 0.1, -0.6, 0.0])  # outside x̃_t ⊕ ε
     step = mpc_direct.step(x0, ref)
-    assert step.status == "optimal"
+    assert step.status == MpcStatus.OPTIMAL
     dev = np.abs(step.nominal_states[1 : N - 1, [0, 2]] - ref.states[1 : N - 1, [0, 2]])
     assert np.all(dev <= 1e-3 + 1e-7)
     assert np.max(dev) == pytest.approx(1e-3, abs=1e-6)
@@ -193,7 +194,7 @@ def test_direct_and_cvxpy_backends_agree(mpc_direct, mpc_cvxpy):
         statuses.add(a.status)
         np.testing.assert_allclose(a.input_ne_m_s2, b.input_ne_m_s2, atol=1e-6)
         np.testing.assert_allclose(a.nominal_states, b.nominal_states, atol=1e-6)
-    assert statuses == {"optimal", "soft"}
+    assert statuses == {MpcStatus.OPTIMAL, MpcStatus.SOFT}
 
 
 @pytest.mark.parametrize(
@@ -205,11 +206,11 @@ def test_infeasible_start_is_flown_out_of_with_soft_steps(x0):
     mpc = TubeMpc(PARAMS)
     records = closed_loop(mpc, 60, x0=x0, seed=5)
     statuses = [r[2].status for r in records]
-    assert statuses[0] == "soft"
-    assert mpc.soft_steps == statuses.count("soft") >= 1
+    assert statuses[0] == MpcStatus.SOFT
+    assert mpc.soft_steps == statuses.count(MpcStatus.SOFT) >= 1
     assert mpc.fallback_steps == 0
-    first_optimal = statuses.index("optimal")
-    assert all(s == "optimal" for s in statuses[first_optimal:])
+    first_optimal = statuses.index(MpcStatus.OPTIMAL)
+    assert all(s == MpcStatus.OPTIMAL for s in statuses[first_optimal:])
     # Converged: back inside the tube around the reference, and near the way-points.
     for x, _ref, step, _, w_buf, _ in records[-20:]:
         assert mpc.sets.epsilon.contains(x - step.nominal_states[0], tol=1e-7)
@@ -265,13 +266,13 @@ def test_fallback_when_the_solver_fails():
     ref = consistent_reference([50.0, 1.0, 50.0, 0.0], np.full((N, 2), 0.1))
     x = ref.states[0] + np.array([0.3, 0.05, -0.2, 0.0])
     step = mpc.step(x, ref)
-    assert step.status == "fallback" and mpc.fallback_steps == 1
+    assert step.status == MpcStatus.FALLBACK and mpc.fallback_steps == 1
     np.testing.assert_allclose(step.input_ne_m_s2, ref.inputs[0] + mpc.sets.k @ (x - ref.states[0]))
     # Garbage in: no exception, a finite input, counted.
     bad = mpc.step(np.array([np.nan, 0.0, 0.0, 0.0]), ref)
-    assert bad.status == "fallback" and np.all(np.isfinite(bad.input_ne_m_s2))
+    assert bad.status == MpcStatus.FALLBACK and np.all(np.isfinite(bad.input_ne_m_s2))
     wrong = mpc.step(np.zeros(3), ref)
-    assert wrong.status == "fallback" and np.all(np.isfinite(wrong.input_ne_m_s2))
+    assert wrong.status == MpcStatus.FALLBACK and np.all(np.isfinite(wrong.input_ne_m_s2))
     assert mpc.fallback_steps == 3
 
 
@@ -285,7 +286,7 @@ def test_tube_invariance_in_closed_loop(facets):
     records = closed_loop(mpc, 300, seed=9)
     errors = []
     for x, _, step, _, w_buf, x_next in records:
-        assert step.status == "optimal"
+        assert step.status == MpcStatus.OPTIMAL
         assert eps.contains(x - step.nominal_states[0], tol=1e-7)
         assert eps.contains(x_next - step.nominal_states[1], tol=1e-7)
         errors.append(np.linalg.norm(x[[0, 2]] - w_buf[0]))

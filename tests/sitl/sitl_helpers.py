@@ -20,10 +20,7 @@ def free_offset(n_uavs: int = 4, lo: int = 100, hi: int = 400) -> int:
     offsets = list(range(lo, hi))
     random.shuffle(offsets)
     for off in offsets:
-        ports = [contract.PORT_PHYSICS + off, contract.PORT_GCS + off, contract.PORT_GCS_FORWARD + off,
-                 contract.PORT_WEB + off,
-                 *(contract.PORT_ONBOARD_BASE + off + i for i in range(1, n_uavs + 1)),
-                 *(contract.PORT_STANDIN_BASE + off + i for i in range(1, n_uavs + 1))]
+        ports = contract.Ports.shifted(off).all(n_uavs)
         socks = []
         try:
             for port in ports:

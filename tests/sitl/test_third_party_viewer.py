@@ -60,7 +60,7 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
     offset = free_offset()
     mavproxy = subprocess.Popen(
         [sys.executable, str(Path(sys.executable).parent / "mavproxy.py"),
-         f"--master=udpin:127.0.0.1:{contract.PORT_GCS_FORWARD + offset}", "--nowait",
+         f"--master=udpin:127.0.0.1:{contract.Ports.shifted(offset).gcs_forward}", "--nowait",
          f"--logfile={tmp_path / 'mavproxy.tlog'}"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))

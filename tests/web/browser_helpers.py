@@ -199,8 +199,7 @@ def free_offset(n_uavs: int) -> int:
     offsets = list(range(100, 400))
     random.shuffle(offsets)
     for off in offsets:
-        ports = [contract.PORT_PHYSICS + off, contract.PORT_GCS + off, contract.PORT_GCS_FORWARD + off,
-                 *(contract.PORT_ONBOARD_BASE + off + i for i in range(1, n_uavs + 1))]
+        ports = contract.Ports.shifted(off).all(n_uavs)
         socks = []
         try:
             for port in ports:

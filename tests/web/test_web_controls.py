@@ -24,7 +24,7 @@ def test_pause_and_resume_reach_the_physics(browser, tmp_path):
         # it compiles (and answers nothing but its boot heartbeat) before it says ready
         physics.wait_stderr("lockstep x1, port", 300.0)
         physics.wait_stderr("; ready", 300.0)
-        web, url = start_web(["web", "--listen", f"127.0.0.1:{contract.PORT_GCS_FORWARD + off}",
+        web, url = start_web(["web", "--listen", f"127.0.0.1:{contract.Ports.shifted(off).gcs_forward}",
                               "--physics", f"127.0.0.1:{ports.physics}",
                               "--mission", "klausen-circle"], tmp_path / "web.log")
         page = browser.new_page(viewport={"width": 1400, "height": 860})

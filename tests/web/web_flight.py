@@ -81,7 +81,7 @@ def fly_and_watch(browser, run):
     m = mission.world.n_uavs
     off = free_offset(m)
     ports = contract.Ports.shifted(off)
-    listen = contract.PORT_GCS_FORWARD + off
+    listen = contract.Ports.shifted(off).gcs_forward
     common = ["--mission", str(mfile), "--port-offset", str(off)]
     obs = SimpleNamespace(run=run, n_uavs=m, physics_port=ports.physics, states=[])
     procs: list[Proc] = []
