@@ -74,16 +74,6 @@ class VehicleMeasurement:
     rate_frd_rad_s: np.ndarray  # (3,)
 
 
-@dataclass(frozen=True)
-class InnerSetpoint:
-    """The outer loop's request for one inner step."""
-
-    velocity_ne_m_s: np.ndarray  # (2,) V_ref
-    accel_ne_m_s2: np.ndarray  # (2,) feed-forward (the MPC's input)
-    altitude_m: float  # held constant (the paper flies at fixed altitude)
-    yaw_rad: float = 0.0
-
-
 # Layout of the packed gain array read by the kernel.
 (G_DT, G_VKP, G_VKI, G_VKD, G_VINT, G_TANMAX, G_AKP, G_AKI, G_AKD, G_AINT, G_RKP, G_RKD, G_YKP,
  G_YKD, G_MASS, G_G, G_FMAX, G_KF, G_WMAX, G_IXX, G_IYY, G_IZZ) = range(22)
@@ -258,29 +248,3 @@ class InnerLoopBank:
         return self._cmd
 
 
-class InnerLoop:
-    """Velocity PID + altitude hold + attitude PD + mixer for one X-quadrotor."""
-
-    def __init__(self, params: InnerLoopParams, vehicle: VehicleParams, *,
-                 gravity_m_s2: float = GRAVITY_M_S2) -> None:
-        self.params = params
-        self.bank = InnerLoopBank(params, vehicle, 1, gravity_m_s2=gravity_m_s2)
-
-    def reset(self) -> None:
-        self.bank.reset()
-
-    @property
-    def saturated_steps(self) -> int:
-        return int(self.bank.saturated[0])
-
-    def step(self, meas: VehicleMeasurement, sp: InnerSetpoint) -> np.ndarray:
-        """Normalised motor commands (4,) in [0, 1] for the next dt_inner."""
-        cmd = self.bank.step(
-            np.asarray(meas.position_ned_m, dtype=float).reshape(1, 3),
-            np.asarray(meas.velocity_ned_m_s, dtype=float).reshape(1, 3),
-            np.asarray(meas.quat_wxyz, dtype=float).reshape(1, 4),
-            np.asarray(meas.rate_frd_rad_s, dtype=float).reshape(1, 3),
-            np.asarray(sp.velocity_ne_m_s, dtype=float).reshape(1, 2),
-            np.asarray(sp.accel_ne_m_s2, dtype=float).reshape(1, 2),
-            np.array([sp.altitude_m]), np.array([sp.yaw_rad]))
-        return cmd[0].copy()

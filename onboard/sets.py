@@ -137,12 +137,6 @@ class Polytope:
         eye = np.eye(n)
         return cls(np.vstack([eye, -eye]), np.concatenate([upper, -lower]))
 
-    @classmethod
-    def cube(cls, n: int, half_width: float) -> Polytope:
-        """C^n(r) of the paper: the box [-r, r]^n."""
-        r = np.full(n, float(half_width))
-        return cls.box(-r, r)
-
     def contains(self, x: np.ndarray, tol: float = 1e-9) -> bool | np.ndarray:
         """Membership of one point (n,) -> bool, or of a batch (m, n) -> bool array."""
         x = np.asarray(x, dtype=float)
@@ -167,9 +161,6 @@ class Polytope:
             raise ValueError(f"scale factor = {factor!r} is out of range (0, inf)")
         return Polytope(self.H, factor * self.h)
 
-    def translated(self, offset: np.ndarray) -> Polytope:
-        return Polytope(self.H, self.h + self.H @ np.asarray(offset, dtype=float))
-
     def pontryagin_difference(self, other: object) -> Polytope:
         """self ⊖ other = {x : x + e ∈ self for all e ∈ other} = {x : H x <= h - h_other(H_i)}.
 
@@ -179,26 +170,11 @@ class Polytope:
         shrink = np.array([support(row) for row in self.H])
         return Polytope(self.H, self.h - shrink)
 
-    def cartesian_product(self, other: Polytope) -> Polytope:
-        H = scipy.linalg.block_diag(self.H, other.H)
-        return Polytope(H, np.concatenate([self.h, other.h]))
-
     def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
         eye = np.eye(self.dim)
         upper = np.array([self.support(e) for e in eye])
         lower = -np.array([self.support(-e) for e in eye])
         return lower, upper
-
-    def is_empty(self) -> bool:
-        res = scipy.optimize.linprog(
-            np.zeros(self.dim),
-            A_ub=self.H,
-            b_ub=self.h,
-            bounds=[(None, None)] * self.dim,
-            method="highs",
-        )
-        return res.status == 2
-
 
 # ---------------------------------------------------------------------------------------------
 # Zonotopes
@@ -285,13 +261,6 @@ class Zonotope:
     def support(self, direction: np.ndarray) -> float:
         d = np.asarray(direction, dtype=float)
         return float(d @ self.center + np.abs(self.generators.T @ d).sum())
-
-    def linear_map(self, m: np.ndarray) -> Zonotope:
-        m = np.asarray(m, dtype=float)
-        return Zonotope(m @ self.center, m @ self.generators)
-
-    def minkowski_sum(self, other: Zonotope) -> Zonotope:
-        return Zonotope(self.center + other.center, np.hstack([self.generators, other.generators]))
 
     def scaled(self, factor: float) -> Zonotope:
         return Zonotope(factor * self.center, factor * self.generators)

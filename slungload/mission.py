@@ -91,10 +91,6 @@ class Mission:
             return self.trajectory.end_ne_m
         return np.asarray(self.planner.goal_ne_m, dtype=float)
 
-    def with_overrides(self, **changes: Any) -> Mission:
-        return dataclasses.replace(self, **changes)
-
-
 class MissionError(ValueError):
     """A mission that cannot be loaded; the message names file, line and field."""
 

@@ -116,7 +116,6 @@ class StoryTeller:
         self.launched = launched_unix_s
         self.log = log
         self._last_wait = 0.0
-        self.first_waypoint_s: float | None = None  # wall seconds from launch
 
     def poll(self) -> None:
         for ev in self.tail.new():
@@ -128,8 +127,6 @@ class StoryTeller:
                 n = ev.get("n_uavs")
                 self.log(f"sitl: fleet ready: {n}/{n} onboards and the physics, "
                          f"{ev['wall_unix_s'] - self.launched:.1f} s after launch")
-            elif kind == "first_waypoint":
-                self.first_waypoint_s = ev["wall_unix_s"] - self.launched
             elif kind == "progress":
                 self.log(self._progress_line(ev))
 

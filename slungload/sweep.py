@@ -745,11 +745,6 @@ class SweepStatus:
     elapsed_s: float
     eta_s: float | None
 
-    @property
-    def remaining(self) -> int:
-        return self.total - self.skipped - self.done - self.failed
-
-
 @dataclass(frozen=True)
 class SweepSummary:
     out_dir: Path
@@ -970,12 +965,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for p in summary.tables:
         print(p)
     return 1 if summary.failed else 0
-
-
-def cmd_report(args: argparse.Namespace) -> int:
-    for p in report_sweep(args.sweep_dir):
-        print(p)
-    return 0
 
 
 def _positive_int(text: str) -> int:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -355,5 +354,3 @@ def log(text: str) -> None:
     print(f"[gcs] {text}", file=sys.stderr, flush=True)
 
 
-def run_dir_tlog(out_dir: Path) -> Path:
-    return Path(out_dir) / "flight.tlog"
