@@ -44,6 +44,7 @@ class CompletionCriteria:
     separation_margin_m: float = 0.0  # UAV centres at least 2 d_UAV + this apart
     stall_window_s: float = 20.0  # the reference must approach the goal by ...
     stall_min_progress_m: float = 0.5  # ... this much in every such window, or it stalled
+    settle_s: float = 3.0  # after the reference's end, time allowed for the payload to arrive
 
     def __post_init__(self) -> None:
         check_range("completion.goal_radius_m", self.goal_radius_m, 0.0, 100.0, lo_open=True)
@@ -54,6 +55,7 @@ class CompletionCriteria:
         check_range("completion.separation_margin_m", self.separation_margin_m, 0.0, 100.0)
         check_range("completion.stall_window_s", self.stall_window_s, 1.0, 1e4)
         check_range("completion.stall_min_progress_m", self.stall_min_progress_m, 0.0, 100.0)
+        check_range("completion.settle_s", self.settle_s, 0.0, 1e4)
 
 
 @dataclass(frozen=True)

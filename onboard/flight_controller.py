@@ -48,7 +48,7 @@ def planar_state(meas: VehicleMeasurement) -> np.ndarray:
 class OuterLoop:
     """Reference layer + tube MPC + the velocity-reference integration rule of one UAV."""
 
-    def __init__(self, mpc: MpcParams, *, reanchor_m_s: float = 1.0) -> None:
+    def __init__(self, mpc: MpcParams) -> None:
         self.mpc_params = mpc
         self.reference = ReferenceLayer(mpc)
         self.mpc = TubeMpc(mpc)
@@ -57,7 +57,7 @@ class OuterLoop:
         # thread's outer step writes it (the free-running onboard solves in the background)
         self._ramp: tuple[float, np.ndarray, np.ndarray] = (0.0, np.zeros(2), np.zeros(2))
         self._started_ref = False
-        self.reanchor_m_s = reanchor_m_s
+        self.reanchor_m_s = mpc.reanchor_m_s
         self.reanchors = 0
         self.last: OuterResult | None = None
 

@@ -113,6 +113,9 @@ class MpcParams:
     rpi_facets_per_axis: int = 48
     # Ours: iteration cap of the interior-point solver per solve. Range [5, 1000].
     solver_max_iter: int = 100
+    # Ours: the velocity reference ramp restarts from the measured velocity when the two differ
+    # by more than this at an outer step (after a shove or a held fallback), m/s. Range (0, 100].
+    reanchor_m_s: float = 1.0
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -178,3 +181,5 @@ class MpcParams:
             )
         s(self, "rpi_facets_per_axis", facets)
         s(self, "solver_max_iter", _check_int("mpc.solver_max_iter", self.solver_max_iter, 5, 1000))
+        s(self, "reanchor_m_s",
+          _check_number("mpc.reanchor_m_s", self.reanchor_m_s, 0.0, 100.0, lo_open=True))

@@ -62,11 +62,22 @@ class FlightParams:
     altitude_m: float = 10.0
     start_ne_m: tuple[float, float] = (5.0, 5.0)  # the payload's start
     start_l_m: float = 5.0  # UAV-payload planar distance at the start
+    # with a clock that already runs (a real fleet), way-point 0 is this far ahead of "now"
+    start_ahead_s: float = 2.0
+    # a real autopilot holds the altitude by a climb-rate setpoint: this much per metre of
+    # error, at most max_climb_m_s
+    autopilot_climb_gain_1_s: float = 1.0
+    autopilot_max_climb_m_s: float = 1.0
 
     def __post_init__(self) -> None:
         check_range("flight.altitude_m", self.altitude_m, 1.0, 300.0)
         check_vector("flight.start_ne_m", self.start_ne_m, 2)
         check_positive("flight.start_l_m", self.start_l_m)
+        check_range("flight.start_ahead_s", self.start_ahead_s, 0.0, 600.0)
+        check_range("flight.autopilot_climb_gain_1_s", self.autopilot_climb_gain_1_s, 0.0, 10.0,
+                    lo_open=True)
+        check_range("flight.autopilot_max_climb_m_s", self.autopilot_max_climb_m_s, 0.0, 10.0,
+                    lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -90,6 +101,19 @@ class Mission:
         if self.trajectory is not None:
             return self.trajectory.end_ne_m
         return np.asarray(self.planner.goal_ne_m, dtype=float)
+
+    @property
+    def air_duration_s(self) -> float:
+        """How long the atmosphere's turbulence is tabulated: the time limit and 10 s more, so
+        that a run that ends at the limit never reads past the table."""
+        return self.completion.time_limit_s + 10.0
+
+    @property
+    def physics_time_limit_s(self) -> float:
+        """When a physics process stops by itself: a minute after the mission's time limit (the
+        ground station ends the run first; this only bounds a run whose ground station died)."""
+        return self.completion.time_limit_s + 60.0
+
 
 class MissionError(ValueError):
     """A mission that cannot be loaded; the message names file, line and field."""

@@ -15,8 +15,6 @@ import numpy as np
 from groundstation.progress import ProgressMonitor
 from slungload.mission import Mission
 
-SETTLE_S = 3.0  # after the reference reaches its end, time allowed for the payload to arrive
-
 
 class MissionJudge:
     def __init__(self, mission: Mission, source) -> None:
@@ -44,7 +42,7 @@ class MissionJudge:
         if self.source.reference_done(k):
             self._done_since = t if self._done_since is None else self._done_since
             dist = float(np.linalg.norm(payload_ne_m - self.source.goal_ne_m))
-            if dist <= self.mission.completion.goal_radius_m or t - self._done_since >= SETTLE_S:
+            if dist <= self.mission.completion.goal_radius_m or t - self._done_since >= self.mission.completion.settle_s:
                 self.finished = True
                 return True
         return t >= self.mission.completion.time_limit_s - 1e-9

@@ -44,7 +44,7 @@ def make_world(mission: Mission) -> World:
     init = formation_initial_state(
         cfg, payload_ne_m=mission.flight.start_ne_m, altitude_m=mission.flight.altitude_m,
         radius_m=mission.flight.start_l_m, angles_rad=np.array(mission.formation.angles_rad))
-    air = Atmosphere(mission.atmosphere, duration_s=mission.completion.time_limit_s + 10.0,
+    air = Atmosphere(mission.atmosphere, duration_s=mission.air_duration_s,
                      seed=mission.seed)
     return World(cfg, equilibrium_hover(cfg, init), atmosphere=air)
 

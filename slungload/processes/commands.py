@@ -93,7 +93,7 @@ def main_physics(args) -> int:
     node = PhysicsNode(make_world(mission), link, onboard_addrs=onboard, gcs_addr=gcs,
                        inner_dt_s=mission.inner.dt_s, lockstep=not args.free_running,
                        speed=speed,
-                       max_time_s=mission.completion.time_limit_s + 60.0,
+                       max_time_s=mission.physics_time_limit_s,
                        standin=args.autopilot_standin, standin_links=standin_links,
                        standin_loops=loops, altitude_m=mission.flight.altitude_m,
                        telemetry_hz=args.telemetry_hz, outer_dt_s=mission.mpc.dt_s)
@@ -157,7 +157,9 @@ def main_onboard(args) -> int:
                            gravity_m_s2=mission.world.gravity_m_s2,
                            altitude_m=mission.flight.altitude_m, physics_addr=physics,
                            gcs_addr=gcs, lockstep=not args.free_running and autopilot is None,
-                           autopilot=autopilot)
+                           autopilot=autopilot,
+                           climb_gain_1_s=mission.flight.autopilot_climb_gain_1_s,
+                           max_climb_m_s=mission.flight.autopilot_max_climb_m_s)
         log(i, f"compiled in {node.warm_up():.1f} s")
         if args.delay_ready_s > 0:  # fault injection (tests): a process slow to be ready
             log(i, f"delaying ready by {args.delay_ready_s:g} s")

@@ -26,7 +26,6 @@ from slungload.mission import Mission
 from slungload.mission_end import MissionJudge
 from slungload.runner import make_source
 
-START_AHEAD_S = 2.0  # with a running clock, way-point 0 is this far ahead of "now"
 PROGRESS_EVERY_S = 10.0  # a progress line every this much mission time
 PHYSICS = "physics"
 STATE_NAMES = {mavlink.MAV_STATE_BOOT: "boot", mavlink.MAV_STATE_STANDBY: "standby",
@@ -234,7 +233,7 @@ class GroundStation:
         log(f"fleet ready: {self.m}/{self.m}, physics ready")
         dt = self.mission.mpc.dt_s
         if self.sim_time_s > 0:  # the clock already runs: start a little ahead, on the grid
-            self.t0 = (np.floor(self.sim_time_s / dt) + round(START_AHEAD_S / dt)) * dt
+            self.t0 = (np.floor(self.sim_time_s / dt) + round(self.mission.flight.start_ahead_s / dt)) * dt
         log(f"mission clock: way-point 0 at t = {self.t0:.1f} s")
         self.events.write("first_waypoint", sim_s=self.sim_time_s or None, time_s=self.t0)
         # the first N-1 way-points and, one outer step ahead of need, index N-1

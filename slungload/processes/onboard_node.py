@@ -40,7 +40,8 @@ class OnboardNode:
                  vehicle: VehicleParams, gravity_m_s2: float, altitude_m: float,
                  physics_addr: tuple[str, int], gcs_addr: tuple[str, int],
                  lockstep: bool = True, waypoint_wait_s: float = 20.0,
-                 autopilot=None) -> None:
+                 autopilot=None, climb_gain_1_s: float = 1.0,
+                 max_climb_m_s: float = 1.0) -> None:
         self.id = uav_id
         self.link = link
         self.mpc = mpc
@@ -68,8 +69,9 @@ class OnboardNode:
         self._ap_quat = None
         self.mission_t0 = 0.0
         self._last_setpoint = (np.zeros(2), 0.0, np.zeros(2))
-        self.alt_gain_1_s = 1.0  # climb-rate command per metre of altitude error (autopilot)
-        self.max_climb_m_s = 1.0
+        # with an autopilot: climb-rate command per metre of altitude error, and its limit
+        self.alt_gain_1_s = climb_gain_1_s
+        self.max_climb_m_s = max_climb_m_s
         # not lockstep: the outer loop solves in the background, the inner loop keeps its clock
         self.worker = None if lockstep else OuterWorker(self.outer)
 

@@ -262,7 +262,8 @@ class PhysicsNode:
 
             try:
                 gust = GustConfig(amplitude_ned_m_s=(msg.param1, msg.param2, msg.param3),
-                                  start_s=self.world.time_s, length_m=msg.param4 or 20.0,
+                                  start_s=self.world.time_s, length_m=(msg.param4 or
+                                            self.world.atmosphere.config.gust.length_m),
                                   reference_ned_m=tuple(self.world.state()
                                                         .payload_position_ned_m))
                 self.world.set_atmosphere(self.world.atmosphere.with_gust(gust))

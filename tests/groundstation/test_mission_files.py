@@ -62,6 +62,12 @@ def test_resolved_mission_round_trips(name, tmp_path: Path):
         (("l_min_m = 3.0", "l_min_m = nan"), "l_min_m", 6),
         (("[wires]", "[wires]\ncolour = 3"), "colour", 4),
         (("goal_ne_m = [100.0, 100.0]", "goal_ne_m = [100.0]"), "goal_ne_m", 9),
+        # the open choices that were literals in code are fields, validated like the rest
+        (("[wires]", "[completion]\nsettle_s = -1.0\n[wires]"), "completion.settle_s", 4),
+        (("[wires]", "[mpc]\nreanchor_m_s = 0.0\n[wires]"), "mpc.reanchor_m_s", 4),
+        (("[wires]", "[flight]\nstart_ahead_s = inf\n[wires]"), "flight.start_ahead_s", 4),
+        (("[wires]", "[flight]\nautopilot_max_climb_m_s = 0\n[wires]"),
+         "flight.autopilot_max_climb_m_s", 4),
     ],
 )
 def test_bad_field_is_refused_naming_it(change, field, line, tmp_path: Path):
