@@ -10,9 +10,11 @@ target time; only those addressed to (i, 191) are taken. Before the ground stati
 MISSION_START the UAV holds where it is (the clock does not run in lockstep until it answers).
 In lockstep, at an outer step the process waits (up to ``waypoint_wait_s`` of wall time) for
 the way-point of index k + N - 1 (streamed one step ahead, so normally there) and solves in line,
-so the run matches the in-process one exactly. Otherwise (free-running, or a real autopilot) it uses
-what the buffer holds, answers the inner step of the outer instant with the reference as it
-stands, and hands the solve to a background thread at a lower priority
+so the run matches the in-process one (to the float32 precision of ODOMETRY: 7 um at
+every outer instant of paper-obstacles, tests/sitl/test_sitl_fleet.py). Otherwise
+(free-running, or a real autopilot) it uses what the buffer holds, answers the inner step of
+the outer instant with the reference as it stands, and hands the solve to a background thread
+at a lower priority
 (``onboard.outer_worker``): the inner loop answers every later state while the MPC solves, and
 the new input applies when the solve is done.
 """

@@ -44,12 +44,35 @@ def test_lockstep_sitl_matches_the_in_process_run(tmp_path: Path):
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     sitl = json.loads(proc.stdout)
-    ref = run_mission(load_mission("paper-obstacles")).metrics
-    print(f"SITL lockstep E_mean {sitl['e_mean_m']:.4f} m vs in-process {ref.e_mean_m:.4f} m; "
+    run = run_mission(load_mission("paper-obstacles"))
+    ref = run.metrics
+    print(f"SITL lockstep E_mean {sitl['e_mean_m']:.6f} m vs in-process {ref.e_mean_m:.6f} m; "
           f"wall {sitl['wall_time_s']:.1f} s for {sitl['sim_time_s']:.0f} s simulated")
     assert sitl["completed"] is True and ref.completed
-    assert sitl["e_mean_m"] == pytest.approx(ref.e_mean_m, rel=0.02)
-    assert sitl["sim_time_s"] == pytest.approx(ref.sim_time_s, abs=0.51)
+    # the same flight at every outer instant: the references exactly (the same planner on the
+    # same samples), the payload and every UAV to 1 mm (the state travels as float32 ODOMETRY)
+    got = np.load(out / "timeseries.npz")
+    for key, atol in (("outer_time_s", 1e-9), ("outer_reference_ne_m", 1e-9),
+                      ("outer_uav_reference_ne_m", 1e-9), ("outer_l_m", 1e-9),
+                      ("outer_payload_ne_m", 1e-3), ("outer_uav_ne_m", 1e-3)):
+        assert got[key].shape == run.series[key].shape, key
+        worst = float(np.max(np.abs(got[key] - run.series[key])))
+        print(f"  {key}: worst difference {worst:.2e}")
+        assert worst <= atol, (key, worst)
+    # and every metric but the wall time
+    want = ref.as_dict()
+    tolerances = {"e_mean_m": 1e-3, "e_max_m": 1e-3, "min_zone_clearance_m": 1e-3,
+                  "min_uav_separation_m": 1e-3, "max_wire_tension_n": 0.01, "max_tilt_deg": 0.01,
+                  "max_wire_length_error_m": 1e-4}
+    for key, value in want.items():
+        if key == "wall_time_s":
+            continue
+        if key in tolerances:
+            assert sitl[key] == pytest.approx(value, abs=tolerances[key]), key
+        elif key == "slack_time_s":
+            assert sitl[key] == pytest.approx(value, abs=0.02), key  # 50 Hz telemetry
+        else:
+            assert sitl[key] == value, key
 
     # the .tlog: pymavlink reads it back, every UAV's messages in both directions
     log = mavutil.mavlink_connection(str(out / "flight.tlog"))
