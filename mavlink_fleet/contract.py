@@ -44,18 +44,14 @@ as the message defines them; conversion here only.
 
 from __future__ import annotations
 
-import os
+import math
+from dataclasses import dataclass
 
-os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 everywhere, set before pymavlink loads
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
-import math  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
-
-import numpy as np  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
-from common.frames import ned_to_body, odometry_to_ned  # noqa: E402
-from mavlink_fleet.codec import LAYOUTS, Outgoing  # noqa: E402
+from common.frames import ned_to_body, odometry_to_ned
+from mavlink_fleet.codec import LAYOUTS, Outgoing
 
 SYS_GCS = 255
 COMP_GCS = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190

@@ -6,9 +6,10 @@ own and several when many onboards share a few cores, and all of a fleet's solve
 same outer instant. Solved in line, they delay the answers to the next inner steps of every UAV
 on the host; in a thread at a lower OS priority (nice +10 on Linux, per thread), the inner loop
 keeps answering each state as it comes and the solve uses what CPU is left. Clarabel releases
-the GIL while it solves; the process's GIL switch interval is shortened to 0.2 ms, so that the
-Python part of a solve (reference layer, problem data) hands the GIL to a woken inner loop after
-about that long instead of Python's default 5 ms.
+the GIL while it solves; a process that runs a worker should shorten its GIL switch interval to
+0.2 ms (``shorten_gil_switch_interval``, the onboard process does), so that the Python part of
+a solve (reference layer, problem data) hands the GIL to a woken inner loop after about that
+long instead of Python's default 5 ms. Constructing a worker changes no process-wide setting.
 
 The solve uses the state of its instant t_k; its input u_k takes effect when the solve is done
 (``OuterLoop`` swaps its velocity-reference ramp as one tuple, so the inner loop reads either the
@@ -32,6 +33,13 @@ SOLVER_NICE = 10  # per-thread nice value of the solver: the inner loop has ~10x
 SWITCH_INTERVAL_S = 2e-4
 
 
+def shorten_gil_switch_interval(interval_s: float = SWITCH_INTERVAL_S) -> float:
+    """Process-wide: the GIL switch interval at most ``interval_s``; returns the one in force.
+    For the process that runs an OuterWorker (see the module docstring)."""
+    sys.setswitchinterval(min(sys.getswitchinterval(), interval_s))
+    return sys.getswitchinterval()
+
+
 class OuterWorker:
     """Runs ``outer.outer_step`` for submitted instants, one at a time, in its own thread.
 
@@ -48,7 +56,6 @@ class OuterWorker:
         self._done: queue.Queue = queue.Queue()
         self._pending = 0  # submitted and not yet solved
         self._cond = threading.Condition()
-        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
         self._thread = threading.Thread(target=self._run, name="outer-loop", daemon=True)
         self._thread.start()
 

@@ -5,14 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from common.frames import euler_from_quat  # noqa: E402
-from groundstation.metrics import min_pair_distance_m, tracking_errors_m  # noqa: E402
+from common.frames import euler_from_quat
+from groundstation.metrics import min_pair_distance_m, tracking_errors_m
 
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
            "tab:pink", "tab:gray")
@@ -27,8 +25,8 @@ def _zones(meta: dict) -> list[tuple[np.ndarray, float]]:
 def _draw_zones(ax, zones, d_uav: float, delta: float) -> None:
     for k, (c, r) in enumerate(zones):
         # axes: east to the right, north up (a map)
-        ax.add_patch(plt.Circle((c[1], c[0]), r, color="tab:red", alpha=0.35))
-        ax.add_patch(plt.Circle((c[1], c[0]), r + d_uav + delta, fill=False, ls="--",
+        ax.add_patch(Circle((c[1], c[0]), r, color="tab:red", alpha=0.35))
+        ax.add_patch(Circle((c[1], c[0]), r + d_uav + delta, fill=False, ls="--",
                                 color="tab:red", lw=0.8))
         ax.text(c[1], c[0], f"{k + 1}", ha="center", va="center", fontsize=9)
 
@@ -48,7 +46,7 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
     delta = float(meta.get("safety_distance_m", 0.0))
     paths = []
 
-    fig, ax = plt.subplots(figsize=(7, 7))
+    fig, ax = _subplots(figsize=(7, 7))
     _draw_zones(ax, zones, d_uav, delta)
     ax.plot(ref[:, 1], ref[:, 0], "k--", lw=1.2, label="payload reference")
     ax.plot(load[:, 1], load[:, 0], "k", lw=1.5, label="payload")
@@ -65,7 +63,7 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
     ax.set_title(f"{meta.get('mission', '')}: paths (payload reference vs actual)")
     paths.append(_save(fig, out_dir / "paths.png"))
 
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig, ax = _subplots(figsize=(8, 3.5))
     e = tracking_errors_m(series["outer_payload_ne_m"], ref)
     ax.plot(ot, e, "k")
     ax.set_xlabel("time (s)")
@@ -75,7 +73,7 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
     paths.append(_save(fig, out_dir / "tracking_error.png"))
 
     if zones:
-        fig, axes = plt.subplots(len(zones), 1, figsize=(8, 2.2 * len(zones)), sharex=True)
+        fig, axes = _subplots(len(zones), 1, figsize=(8, 2.2 * len(zones)), sharex=True)
         axes = np.atleast_1d(axes)
         for h, (c, r) in enumerate(zones):
             ax = axes[h]
@@ -92,7 +90,7 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
         axes[-1].set_xlabel("time (s)")
         paths.append(_save(fig, out_dir / "zone_distances.png"))
 
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig, ax = _subplots(figsize=(8, 3.5))
     for i in range(1, m):
         ax.plot(t, np.linalg.norm(uav[:, i] - uav[:, 0], axis=1), color=COLOURS[i % 8],
                 lw=0.8, label=f"UAV 1 to UAV {i + 1}")
@@ -105,7 +103,7 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
     ax.set_title("UAV separation")
     paths.append(_save(fig, out_dir / "separation.png"))
 
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig, ax = _subplots(figsize=(8, 3.5))
     for i in range(m):
         ax.plot(t, series["wire_tension_n"][:, i], color=COLOURS[i % 8], lw=0.8,
                 label=f"wire {i + 1}")
@@ -116,7 +114,7 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
     ax.set_title("wire tensions")
     paths.append(_save(fig, out_dir / "wire_tensions.png"))
 
-    fig, ax = plt.subplots(figsize=(8, 3.5))
+    fig, ax = _subplots(figsize=(8, 3.5))
     eul = np.degrees(euler_from_quat(series["uav_quat_wxyz"][:, 0]))
     for k, name in enumerate(("roll", "pitch", "yaw")):
         ax.plot(t, eul[:, k], lw=0.8, label=name)
@@ -129,17 +127,24 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
     return paths
 
 
+def _subplots(*args, figsize: tuple[float, float], **kwargs):
+    """(figure, axes) as pyplot.subplots gives them, but a figure of its own: no backend is
+    chosen and no global state kept (Figure.savefig renders with Agg), freed with its last
+    reference."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kwargs)
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def draw_reference_paths(paths: dict[str, np.ndarray], zones, d_uav: float, delta: float,
                          out: Path, title: str) -> Path:
     """Several payload reference paths over the zones on one figure (the beta study, Fig. 7)."""
-    fig, ax = plt.subplots(figsize=(7, 7))
+    fig, ax = _subplots(figsize=(7, 7))
     _draw_zones(ax, zones, d_uav, delta)
     for k, (label, p) in enumerate(paths.items()):
         ax.plot(p[:, 1], p[:, 0], color=COLOURS[k % 8], lw=1.5, label=label)

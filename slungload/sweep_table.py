@@ -344,10 +344,8 @@ def _csv(path: Path, part: dict, cells: list[CellSummary], lay: Layout) -> None:
 
 
 def _heat_map(path: Path, manifest: dict, part: dict, lay: Layout) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
+    from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
     nr, nc = len(lay.rows), len(lay.cols)
@@ -355,11 +353,12 @@ def _heat_map(path: Path, manifest: dict, part: dict, lay: Layout) -> None:
     for (i, j), c in lay.at.items():
         if c.all_completed:
             data[i, j] = c.e_mean.mean
-    fig, ax = plt.subplots(figsize=(1.5 * nc + 3.0, 0.8 * nr + 2.2))
+    fig = Figure(figsize=(1.5 * nc + 3.0, 0.8 * nr + 2.2))
+    ax = fig.subplots()
     finite = data[np.isfinite(data)]
     lo, hi = 0.0, (float(finite.max()) if finite.size else 1.0)
     hi = hi if hi > lo else lo + 1e-3
-    cmap = plt.get_cmap("YlOrRd").with_extremes(bad="white")
+    cmap = colormaps["YlOrRd"].with_extremes(bad="white")
     im = ax.imshow(np.ma.masked_invalid(data), cmap=cmap, vmin=lo, vmax=hi, aspect="auto")
     for (i, j), c in lay.at.items():
         if c.all_completed:
@@ -389,7 +388,6 @@ def _heat_map(path: Path, manifest: dict, part: dict, lay: Layout) -> None:
     fig.colorbar(im, ax=ax, label="E_mean (m)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def write_tables(sweep_dir: str | Path) -> list[Path]:

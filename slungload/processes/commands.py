@@ -141,6 +141,7 @@ def main_onboard(args) -> int:
     gcs = contract.parse_addr(args.gcs) if args.gcs else (args.host, ports.gcs)
     autopilot = None
     if args.autopilot:
+        os.environ.setdefault("MAVLINK20", "1")  # mavutil reads it on import: MAVLink 2
         from pymavlink import mavutil
 
         from slungload.processes.autopilot_link import AutopilotLink
@@ -165,6 +166,10 @@ def main_onboard(args) -> int:
             log(i, f"delaying ready by {args.delay_ready_s:g} s")
             time.sleep(args.delay_ready_s)
     batch = node.lockstep and _throughput_scheduling()
+    if node.worker is not None:  # the MPC solves in a thread: hand the GIL over sooner
+        from onboard.outer_worker import shorten_gil_switch_interval
+
+        shorten_gil_switch_interval()
     log(i, f"listening on {link.port}, physics {physics}, gcs {gcs}"
         + (" (lockstep: SCHED_BATCH)" if batch else ""))
     try:
