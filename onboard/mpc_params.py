@@ -10,65 +10,11 @@ NaN and infinities are refused everywhere.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+from common.validation import check_int, check_number, check_vector
+
 REFERENCE_LAYERS = ("feedforward", "paper")
-
-
-def _allowed(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-
-
-def _check_number(
-    name: str, value: object, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False
-) -> float:
-    allowed = _allowed(lo, hi, lo_open, hi_open)
-    if isinstance(value, bool):
-        raise ValueError(f"{name} = {value!r} is not a number; allowed range {allowed}")
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r} is not a number; allowed range {allowed}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} = {value!r} is not finite; allowed range {allowed}")
-    if v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
-        raise ValueError(f"{name} = {value!r} is out of range {allowed}")
-    return v
-
-
-def _check_int(name: str, value: object, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        # Accept integral floats such as 10.0, refuse 10.5, NaN, strings.
-        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
-            value = int(value)
-        else:
-            raise ValueError(f"{name} = {value!r} is not an integer in [{lo}, {hi}]")
-    if value < lo or value > hi:
-        raise ValueError(f"{name} = {value!r} is out of range [{lo}, {hi}]")
-    return int(value)
-
-
-def _check_vector(
-    name: str,
-    value: object,
-    length: int,
-    lo: float,
-    hi: float,
-    *,
-    lo_open: bool = False,
-    hi_open: bool = False,
-) -> tuple[float, ...]:
-    try:
-        items = list(value)  # type: ignore[call-overload]
-    except TypeError:
-        raise ValueError(f"{name} = {value!r} is not a vector of {length} numbers") from None
-    if len(items) != length:
-        raise ValueError(f"{name} = {value!r} must have {length} components, not {len(items)}")
-    return tuple(
-        _check_number(f"{name}[{k}]", v, lo, hi, lo_open=lo_open, hi_open=hi_open)
-        for k, v in enumerate(items)
-    )
 
 
 @dataclass(frozen=True)
@@ -119,33 +65,33 @@ class MpcParams:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "dt_s", _check_number("mpc.dt_s", self.dt_s, 0.0, 10.0, lo_open=True))
-        s(self, "horizon", _check_int("mpc.horizon", self.horizon, 2, 100))
+        s(self, "dt_s", check_number("mpc.dt_s", self.dt_s, 0.0, 10.0, lo_open=True))
+        s(self, "horizon", check_int("mpc.horizon", self.horizon, 2, 100))
         s(
             self,
             "q_weights",
-            _check_vector("mpc.q_weights", self.q_weights, 4, 0.0, 1e6, lo_open=True),
+            check_vector("mpc.q_weights", self.q_weights, 4, 0.0, 1e6, lo_open=True),
         )
         s(
             self,
             "r_weights",
-            _check_vector("mpc.r_weights", self.r_weights, 2, 0.0, 1e9, lo_open=True),
+            check_vector("mpc.r_weights", self.r_weights, 2, 0.0, 1e9, lo_open=True),
         )
         s(
             self,
             "w_half_width",
-            _check_vector("mpc.w_half_width", self.w_half_width, 4, 0.0, 10.0, lo_open=True),
+            check_vector("mpc.w_half_width", self.w_half_width, 4, 0.0, 10.0, lo_open=True),
         )
         s(
             self,
             "delta_z_half_width_m",
-            _check_vector(
+            check_vector(
                 "mpc.delta_z_half_width_m", self.delta_z_half_width_m, 2, 0.0, 1e6, lo_open=True
             ),
         )
-        s(self, "kappa", _check_number("mpc.kappa", self.kappa, 0.0, 1e12, lo_open=True))
-        lower = _check_vector("mpc.state_lower", self.state_lower, 4, -1e7, 1e7)
-        upper = _check_vector("mpc.state_upper", self.state_upper, 4, -1e7, 1e7)
+        s(self, "kappa", check_number("mpc.kappa", self.kappa, 0.0, 1e12, lo_open=True))
+        lower = check_vector("mpc.state_lower", self.state_lower, 4, -1e7, 1e7)
+        upper = check_vector("mpc.state_upper", self.state_upper, 4, -1e7, 1e7)
         for k, (lo, hi) in enumerate(zip(lower, upper, strict=True)):
             if not hi > lo:
                 raise ValueError(
@@ -157,29 +103,29 @@ class MpcParams:
         s(
             self,
             "ref_q_weights",
-            _check_vector("mpc.ref_q_weights", self.ref_q_weights, 6, 0.0, 1e6, lo_open=True),
+            check_vector("mpc.ref_q_weights", self.ref_q_weights, 6, 0.0, 1e6, lo_open=True),
         )
         s(
             self,
             "ref_r_weights",
-            _check_vector("mpc.ref_r_weights", self.ref_r_weights, 2, 0.0, 1e9, lo_open=True),
+            check_vector("mpc.ref_r_weights", self.ref_r_weights, 2, 0.0, 1e9, lo_open=True),
         )
         if self.reference_layer not in REFERENCE_LAYERS:
             raise ValueError(
                 f"mpc.reference_layer = {self.reference_layer!r} is not one of {REFERENCE_LAYERS}"
             )
-        s(self, "soft_penalty", _check_number("mpc.soft_penalty", self.soft_penalty, 1.0, 1e12))
+        s(self, "soft_penalty", check_number("mpc.soft_penalty", self.soft_penalty, 1.0, 1e12))
         s(
             self,
             "rpi_precision_m",
-            _check_number("mpc.rpi_precision_m", self.rpi_precision_m, 0.0, 1.0, lo_open=True),
+            check_number("mpc.rpi_precision_m", self.rpi_precision_m, 0.0, 1.0, lo_open=True),
         )
-        facets = _check_int("mpc.rpi_facets_per_axis", self.rpi_facets_per_axis, 0, 1024)
+        facets = check_int("mpc.rpi_facets_per_axis", self.rpi_facets_per_axis, 0, 1024)
         if 0 < facets < 8:
             raise ValueError(
                 f"mpc.rpi_facets_per_axis = {facets!r} is out of range: 0 (exact) or [8, 1024]"
             )
         s(self, "rpi_facets_per_axis", facets)
-        s(self, "solver_max_iter", _check_int("mpc.solver_max_iter", self.solver_max_iter, 5, 1000))
+        s(self, "solver_max_iter", check_int("mpc.solver_max_iter", self.solver_max_iter, 5, 1000))
         s(self, "reanchor_m_s",
-          _check_number("mpc.reanchor_m_s", self.reanchor_m_s, 0.0, 100.0, lo_open=True))
+          check_number("mpc.reanchor_m_s", self.reanchor_m_s, 0.0, 100.0, lo_open=True))

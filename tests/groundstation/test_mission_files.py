@@ -63,6 +63,9 @@ def test_resolved_mission_round_trips(name, tmp_path: Path):
         (("[wires]", "[wires]\ncolour = 3"), "colour", 4),
         (("goal_ne_m = [100.0, 100.0]", "goal_ne_m = [100.0]"), "goal_ne_m", 9),
         # the open choices that were literals in code are fields, validated like the rest
+        # one validation for every section: a bool is not a number anywhere
+        (("[wires]", "[vehicle]\nmass_kg = true\n[wires]"), "vehicle.mass_kg", 4),
+        (("[wires]", "[mpc]\nkappa = true\n[wires]"), "mpc.kappa", 4),
         (("[wires]", "[completion]\nsettle_s = -1.0\n[wires]"), "completion.settle_s", 4),
         (("[wires]", "[mpc]\nreanchor_m_s = 0.0\n[wires]"), "mpc.reanchor_m_s", 4),
         (("[wires]", "[flight]\nstart_ahead_s = inf\n[wires]"), "flight.start_ahead_s", 4),
