@@ -182,3 +182,32 @@ class BootBeacon:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join()
+
+
+def free_port_offset(n_uavs: int, lo: int = 100, hi: int = 400, *, seed: int | None = None,
+                     host: str = HOST) -> int:
+    """A ``--port-offset`` in [lo, hi) whose every UDP port of a fleet of ``n_uavs``
+    (``Ports.all``) can be bound on ``host`` right now, tried in a random order (two callers at
+    once rarely pick the same one); RuntimeError if there is none. For a second fleet on a host,
+    and for tests on a shared machine."""
+    import random
+
+    from mavlink_fleet.contract import Ports
+
+    offsets = list(range(lo, hi))
+    random.Random(seed).shuffle(offsets)
+    for off in offsets:
+        socks = []
+        try:
+            for port in Ports.shifted(off).all(n_uavs):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(sock)
+                sock.bind((host, port))
+            return off
+        except OSError:
+            continue
+        finally:
+            for sock in socks:
+                sock.close()
+    raise RuntimeError(f"no free port offset in [{lo}, {hi}) for {n_uavs} UAVs")
+

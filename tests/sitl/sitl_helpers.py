@@ -4,36 +4,16 @@ from __future__ import annotations
 
 import json
 import os
-import random
-import socket
 import time
 from pathlib import Path
 
-from mavlink_fleet import contract
+from mavlink_fleet import transport
 
 
 def free_offset(n_uavs: int = 4, lo: int = 100, hi: int = 400) -> int:
-    """A ``--port-offset`` whose every UDP port of a fleet of ``n_uavs`` (mavlink_fleet.contract:
-    physics, ground station, onboards, the forward and web ports, the stand-in autopilots) is
-    free on 127.0.0.1 right now, so that a test fleet does not meet another test run's fleet
-    on this (shared) host."""
-    offsets = list(range(lo, hi))
-    random.shuffle(offsets)
-    for off in offsets:
-        ports = contract.Ports.shifted(off).all(n_uavs)
-        socks = []
-        try:
-            for port in ports:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return off
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port offset")
+    """A ``--port-offset`` whose every UDP port of a fleet of ``n_uavs`` is free on 127.0.0.1
+    right now, so that a test fleet does not meet another test run's fleet on this host."""
+    return transport.free_port_offset(n_uavs, lo, hi)
 
 
 def wait_until(condition, timeout_s: float, what, *, poll_s: float = 0.1):

@@ -149,3 +149,21 @@ def test_mpc_prediction_round_trips_and_long_horizons_are_thinned():
         contract.mpc_prediction(mav, 0.0, 3, long).pack(mav))[0])
     assert len(got) == 29 and got[0, 0] == 0.0 and got[-1, 0] == 60.0
     assert np.all(np.diff(got[:, 0]) > 0)
+
+
+def test_free_port_offset_skips_a_fleet_that_is_there():
+    """A port offset is free only if every port of the fleet is: with one onboard port of offset
+    o taken, o is never returned."""
+    from mavlink_fleet.contract import Ports
+    from mavlink_fleet.transport import free_port_offset
+
+    first = free_port_offset(4, 100, 400, seed=1)
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        taken.bind(("127.0.0.1", Ports.shifted(first).onboard(3)))
+        for seed in range(20):
+            assert free_port_offset(4, 100, 400, seed=seed) != first
+        with pytest.raises(RuntimeError, match="no free port offset"):
+            free_port_offset(4, first, first + 1)
+    finally:
+        taken.close()

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import os
-import random
 import re
-import socket
 import subprocess
 import sys
 import threading
@@ -193,23 +191,7 @@ def start_web(argv: list[str], log_path: Path) -> tuple[Proc, str]:
 
 
 def free_offset(n_uavs: int) -> int:
-    """A port offset whose every SITL UDP port (mavlink_fleet.contract) is free right now."""
-    from mavlink_fleet import contract
+    """A port offset whose every SITL UDP port (mavlink_fleet.contract.Ports) is free now."""
+    from mavlink_fleet import transport
 
-    offsets = list(range(100, 400))
-    random.shuffle(offsets)
-    for off in offsets:
-        ports = contract.Ports.shifted(off).all(n_uavs)
-        socks = []
-        try:
-            for port in ports:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return off
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port offset")
+    return transport.free_port_offset(n_uavs)
