@@ -28,7 +28,6 @@ X^ = X - eps), inner.payload_share_kg (m_l / M).
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 import tomllib
 import types
@@ -41,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from common.airframe import VehicleParams
+from common.toml_io import toml_value
 from common.validation import check_positive, check_range, check_vector
 from groundstation.formation import FormationParams
 from groundstation.metrics import CompletionCriteria
@@ -331,25 +331,6 @@ def builtin_missions() -> list[tuple[str, str]]:
 
 
 # -- writing the resolved mission ---------------------------------------------------------------
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        f = float(v)
-        if math.isinf(f):
-            return "inf" if f > 0 else "-inf"
-        if math.isnan(f):
-            return "nan"
-        return repr(f)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml_value(x) for x in np.asarray(v).tolist()) + "]"
-    raise TypeError(f"cannot write {v!r} to TOML")
-
-
 def _table_lines(header: str, obj: Any, skip: tuple[str, ...] = ()) -> list[str]:
     lines = [f"[{header}]"]
     nested = []
@@ -362,7 +343,7 @@ def _table_lines(header: str, obj: Any, skip: tuple[str, ...] = ()) -> list[str]
         if dataclasses.is_dataclass(v):
             nested.append((f.name, v))
             continue
-        lines.append(f"{f.name} = {_toml_value(v)}")
+        lines.append(f"{f.name} = {toml_value(v)}")
     for name, v in nested:
         lines += [""] + _table_lines(f"{header}.{name}", v)
     return lines
@@ -370,7 +351,7 @@ def _table_lines(header: str, obj: Any, skip: tuple[str, ...] = ()) -> list[str]
 
 def mission_to_toml(m: Mission) -> str:
     """The fully resolved mission: loading it gives an equal Mission."""
-    out = [f"# resolved mission {m.name}", f"name = {_toml_value(m.name)}",
+    out = [f"# resolved mission {m.name}", f"name = {toml_value(m.name)}",
            f"seed = {m.seed}", ""]
     out += _table_lines("world", m.world, skip=("vehicle", "payload", "wires")) + [""]
     out += _table_lines("vehicle", m.world.vehicle) + [""]

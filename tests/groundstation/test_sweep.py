@@ -16,12 +16,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.toml_io import dump_toml
 from slungload.cli import main
 from slungload.mission import load_mission, mission_to_toml, parse_mission
 from slungload.runner import run_mission
 from slungload.sweep import (
     SweepError,
-    dump_toml,
     load_grid,
     parse_grid,
     plan_sweep,
