@@ -127,7 +127,7 @@ def outcome_lines(metrics: dict, run_dir: Path) -> list[str]:
 
 def _cmd_report(args: argparse.Namespace) -> int:
     from slungload.run_folder import redraw
-    from slungload.sweep import is_sweep_dir, report_sweep
+    from slungload.sweep.driver import is_sweep_dir, report_sweep
 
     path = Path(args.run_dir)
     for p in report_sweep(path) if is_sweep_dir(path) else redraw(path):
@@ -186,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--json", action="store_true", help="one JSON object on stdout")
     st.set_defaults(func=_cmd_sitl)
 
-    from slungload.sweep import add_sweep_commands
+    from slungload.sweep.cli import add_sweep_commands
 
     add_sweep_commands(sub)
 

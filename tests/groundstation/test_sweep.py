@@ -20,15 +20,11 @@ from common.toml_io import dump_toml
 from slungload.cli import main
 from slungload.mission import load_mission, mission_to_toml, parse_mission
 from slungload.runner import run_mission
-from slungload.sweep import (
-    SweepError,
-    load_grid,
-    parse_grid,
-    plan_sweep,
-    report_sweep,
-    run_sweep,
-)
-from slungload.sweep_table import write_tables
+from slungload.sweep.driver import report_sweep, run_sweep
+from slungload.sweep.errors import SweepError
+from slungload.sweep.grid import load_grid, parse_grid
+from slungload.sweep.plan import plan_sweep
+from slungload.sweep.tables import write_tables
 
 # Short klausen-circle runs (6 s of reference, ~1 s wall): the gust front arrives at 2 s.
 SHORT = """

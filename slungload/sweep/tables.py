@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from slungload.sweep import MANIFEST, SweepError, load_record
+from slungload.sweep.driver import load_record
+from slungload.sweep.errors import MANIFEST, SweepError
 
 LABELS = {
     "atmosphere.turbulence.w20_m_s": "W20 (m/s)",
