@@ -83,7 +83,6 @@ def _worker_environment() -> Iterator[None]:
                 os.environ[k] = v
 
 
-@dataclass
 class Pool(Protocol):
     """What the driver needs of a backend: hand it runs, ask what runs, collect what finished."""
 
@@ -100,6 +99,7 @@ class Pool(Protocol):
         """Stop every worker; queued runs are dropped."""
 
 
+@dataclass
 class _Worker:
     process: Any
     conn: Any
