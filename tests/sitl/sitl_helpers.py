@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from pathlib import Path
 
 from mavlink_fleet import transport
@@ -14,18 +13,6 @@ def free_offset(n_uavs: int = 4, lo: int = 100, hi: int = 400) -> int:
     """A ``--port-offset`` whose every UDP port of a fleet of ``n_uavs`` is free on 127.0.0.1
     right now, so that a test fleet does not meet another test run's fleet on this host."""
     return transport.free_port_offset(n_uavs, lo, hi)
-
-
-def wait_until(condition, timeout_s: float, what, *, poll_s: float = 0.1):
-    """Poll ``condition()`` until it returns something truthy (returned) or ``timeout_s``
-    passes: AssertionError saying ``what`` (a text, or a function giving it then)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        if result := condition():
-            return result
-        if time.monotonic() >= deadline:
-            raise AssertionError(f"{what() if callable(what) else what} (waited {timeout_s} s)")
-        time.sleep(poll_s)
 
 
 def events(run_dir: Path) -> list[dict]:

@@ -14,7 +14,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
-from sitl_helpers import alive, events, free_offset, wait_until  # noqa: E402
+from sitl_helpers import alive, events, free_offset  # noqa: E402
+from waiting import wait_until  # noqa: E402
 
 from mavlink_fleet import contract  # noqa: E402
 from slungload.mission import load_mission, tube_geometry  # noqa: E402

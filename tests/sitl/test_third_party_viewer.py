@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sitl_helpers import free_offset, wait_until
+from sitl_helpers import free_offset
+from waiting import wait_until
 
 from mavlink_fleet import contract
 from slungload.mission import load_mission, mission_to_toml

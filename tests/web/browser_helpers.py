@@ -10,6 +10,8 @@ import threading
 import time
 from pathlib import Path
 
+from waiting import wait_until
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--disable-gpu",
                  "--disable-background-networking"]
@@ -37,18 +39,6 @@ def wait_for_text(page, pattern: str, timeout_s: float, *, also=None) -> re.Matc
         time.sleep(0.1)
     raise AssertionError(f"the page never showed /{pattern}/ in {timeout_s} s; it shows:\n"
                          f"{text[:1500]}")
-
-
-def wait_until(condition, timeout_s: float, what, *, poll_s: float = 0.1):
-    """Poll ``condition()`` until it returns something truthy (returned) or ``timeout_s``
-    passes: AssertionError saying ``what`` (a text, or a function giving it then)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        if result := condition():
-            return result
-        if time.monotonic() >= deadline:
-            raise AssertionError(f"{what() if callable(what) else what} (waited {timeout_s} s)")
-        time.sleep(poll_s)
 
 
 def sim_time_s(page) -> float:

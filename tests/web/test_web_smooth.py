@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import viser
-from browser_helpers import wait_until
+from waiting import wait_until
 
 from common.frames import quat_from_euler
 from groundstation.obstacles import zone_polytopes
