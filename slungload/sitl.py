@@ -15,8 +15,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from mavlink_fleet import contract
 from slungload.event_log import EventTail, names_text
 from slungload.mission import Mission, mission_to_toml
@@ -89,9 +87,7 @@ def precompile(mission: Mission, log=print) -> float:
     try:
         world = make_world(mission)
         cfg = mission.world
-        hover = np.full((cfg.n_uavs, 4), cfg.hover_rotor_speed_rad_s()
-                        / cfg.vehicle.rotor_speed_max_rad_s)
-        warm_up_step_path(world, hover)
+        warm_up_step_path(world, cfg.hover_motor_commands())
         inner = InnerLoopBank(mission.inner, cfg.vehicle, 1, gravity_m_s2=cfg.gravity_m_s2)
         warm_up_inner_path(inner, mission.flight.altitude_m)
     finally:
@@ -109,7 +105,6 @@ class StoryTeller:
 
     def __init__(self, events_path: Path, *, speed: float, free_running: bool,
                  launched_unix_s: float, log=print) -> None:
-
         self.tail = EventTail(events_path)
         self.speed = speed
         self.free_running = free_running

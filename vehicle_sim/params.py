@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from common.airframe import GRAVITY_M_S2, VehicleParams
 from common.validation import check_positive, check_range
 
@@ -72,3 +74,8 @@ class WorldConfig:
         share = self.payload.mass_kg / self.n_uavs if self.has_payload else 0.0
         weight = (self.vehicle.mass_kg + share) * self.gravity_m_s2
         return math.sqrt(weight / (4.0 * self.vehicle.thrust_coefficient_n_s2))
+
+    def hover_motor_commands(self) -> np.ndarray:
+        """(M, 4) normalised motor commands of that rotor speed (World.step's input)."""
+        return np.full((self.n_uavs, 4),
+                       self.hover_rotor_speed_rad_s() / self.vehicle.rotor_speed_max_rad_s)

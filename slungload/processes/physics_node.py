@@ -79,8 +79,7 @@ class PhysicsNode:
         self._last_beat = -1.0
         self.stopped = False
         self.paused = False
-        hover = world.config.hover_rotor_speed_rad_s() / world.config.vehicle.rotor_speed_max_rad_s
-        self._cmd[:] = hover
+        self._cmd[:] = world.config.hover_motor_commands()
         # stand-in autopilots: their links to the onboards, their state machines, their loops
         self.standin = None
         if standin is not None:
