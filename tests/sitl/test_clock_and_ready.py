@@ -224,3 +224,31 @@ def test_throttle_never_runs_ahead_and_does_not_race_after_a_stall():
     assert abs(sch.due(4, 101.0) - 101.01) < 1e-12  # and then x1 again from there
     sch.stood(5.0)  # paused 5 s
     assert abs(sch.due(5, 106.0) - 106.02) < 1e-12
+
+
+def test_the_start_gives_up_naming_who_never_became_ready():
+    """No physics, onboard 2 heard booting only: after its time-out the ground station says
+    which processes it waited for and which it never heard, and sends no way-point."""
+    from mavlink_fleet import contract, transport
+    from slungload.processes.gcs_node import GroundStation
+
+    link = transport.Link(0, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS)
+    peer = transport.Link(0, src_system=2, src_component=contract.COMP_ONBOARD)
+    try:
+        gs = GroundStation(load_mission("paper-obstacles"), link, start_timeout_s=3.0)
+        with transport.BootBeacon(peer, (contract.HOST, link.port),
+                                  mav_type=contract.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                  autopilot=contract.mavlink.MAV_AUTOPILOT_INVALID,
+                                  src_system=2, src_component=contract.COMP_ONBOARD,
+                                  period_s=0.2):
+            with pytest.raises(TimeoutError) as info:
+                gs.start()
+        msg = str(info.value)
+        assert "not ready after 3 s: physics, onboards 1-4" in msg
+        assert "never heard: physics, onboards 1, 3-4" in msg  # onboard 2 was heard booting
+        assert gs.process_state == {"onboard 2": "boot"}
+        assert peer.poll(0.2) == []  # nothing was sent to the onboard that was heard
+        assert [e["event"] for e in gs.events.events].count("first_waypoint") == 0
+    finally:
+        link.close()
+        peer.close()
