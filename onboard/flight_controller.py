@@ -1,5 +1,6 @@
-"""One UAV's outer loop, free of I/O: what the onboard process (and the in-process runner) call
-every Delta t; the inner loop (``onboard.inner_loop``) runs every Delta t_inner in between.
+"""One UAV's outer loop, free of I/O, run every Delta t by ``onboard.control_loop`` (the one
+loop the onboard process, the in-process runner and the tests call), which evaluates the ramp
+below at every inner step and runs the inner loop (``onboard.inner_loop``) in between.
 
     way-point buffer (N) ─► reference layer (19)-(20) ─► tube MPC (21)-(26) ─► a = u_t
     a ─► velocity reference V_ref(t + tau) = v_t + a tau,  tau in [0, Delta t)   (integration rule)
@@ -83,12 +84,6 @@ class OuterLoop:
         self._ramp = (time_s, v_ref, accel)
         self.last = OuterResult(time_s, accel, step, ref.states, np.array(waypoints_ne_m))
         return self.last
-
-    def velocity_reference(self, time_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """(V_ref (2,), acceleration feed-forward (2,)) at time_s by the integration rule."""
-        t0, v0, accel = self._ramp
-        tau = min(max(time_s - t0, 0.0), self.mpc_params.dt_s)
-        return v0 + accel * tau, accel
 
     @property
     def ramp(self) -> tuple[float, np.ndarray, np.ndarray]:

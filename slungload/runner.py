@@ -3,8 +3,10 @@ library code that the SITL processes run. Deterministic for a given mission and 
 
     every Delta t (outer step k, t = k Delta t):
         source.next()                  -> way-point of index k + N - 1 (to every UAV's buffer)
-        controller_i.outer_step(...)   -> MPC acceleration, velocity reference
-        Delta t / Delta t_inner times: controller_i.inner_step(...) -> motors; world.step(...)
+    every Delta t_inner (tick):
+        control.step(tick, state)      -> the onboard loop of all M UAVs (onboard.control_loop:
+                                          the outer step at outer instants), motor commands
+        world.step(...)
 """
 
 from __future__ import annotations
@@ -19,9 +21,7 @@ import numpy as np
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from groundstation.planner import ReferencePlanner
 from groundstation.reference_source import PlannerSource, TrajectorySource
-from onboard.flight_controller import OuterLoop
-from onboard.inner_loop import InnerLoopBank, VehicleMeasurement
-from onboard.waypoint_buffer import WaypointBuffer
+from onboard.control_loop import ControlLoop
 from slungload.mission import Mission
 from slungload.mission_end import MissionJudge
 from vehicle_sim import dynamics as dyn
@@ -117,20 +117,14 @@ def run_mission(mission: Mission, *, progress: Callable[[str], None] | None = No
     world = make_world(mission)
     source = make_source(mission)
     m = mission.world.n_uavs
-    dt, n_horizon = mission.mpc.dt_s, mission.mpc.horizon
-    inner_dt = mission.inner.dt_s
-    n_inner = round(dt / inner_dt)
-    if abs(n_inner * inner_dt - dt) > 1e-9:
-        raise ValueError(f"mpc.dt_s = {dt} is not a multiple of inner.dt_s = {inner_dt}")
-    controllers = [OuterLoop(mission.mpc) for _ in range(m)]
-    inner = InnerLoopBank(mission.inner, mission.world.vehicle, m,
+    dt = mission.mpc.dt_s
+    control = ControlLoop(mission.mpc, mission.inner, mission.world.vehicle, m,
+                          altitude_m=mission.flight.altitude_m,
                           gravity_m_s2=mission.world.gravity_m_s2)
-    alt_ref = np.full(m, mission.flight.altitude_m)
-    yaw_ref = np.zeros(m)
-    buffers = [WaypointBuffer(n_horizon, dt) for _ in range(m)]
+    n_inner, inner_dt = control.n_inner, control.inner_dt_s
     for wp in source.initial():
         for i in range(m):
-            buffers[i].put(wp.time_s, wp.uav_ne_m[i])
+            control.put_waypoint(i, wp.time_s, wp.uav_ne_m[i])
     limit = mission.completion.time_limit_s
     rec = Recorder(world, int(round(limit / inner_dt)) + n_inner)
     rec.inner()
@@ -138,56 +132,43 @@ def run_mission(mission: Mission, *, progress: Callable[[str], None] | None = No
     lo = dyn.UAV_STRIDE * m
     judge = MissionJudge(mission, source)
     next_progress = progress_every_s
-    v0 = np.zeros((m, 2))
-    acc = np.zeros((m, 2))
-    v_ref = np.zeros((m, 2))
-    k = 0
+    tick = 0
     while True:  # the judge ends it (goal, stall or time limit)
-        t = k * dt
-        t0 = time.perf_counter()
-        wp_new = source.next()
-        timers["planner"] += time.perf_counter() - t0
-        for i in range(m):
-            buffers[i].put(wp_new.time_s, wp_new.uav_ne_m[i])
-        ref_now = source.at(k)
-        load_ne = world._y[lo : lo + 2].copy()
-        rec.outer_t.append(t)
-        rec.outer_load.append(load_ne)
-        rec.outer_ref.append(ref_now.load_ne_m)
-        rec.outer_l.append(ref_now.l_m)
-        rec.outer_uav_ref.append(ref_now.uav_ne_m)
-        rec.outer_uav.append(pos[:, :2].copy())
-        statuses, solves = [], []
-        t0 = time.perf_counter()
-        for i in range(m):
-            meas = VehicleMeasurement(pos[i], vel[i], quat[i], rate[i])
-            res = controllers[i].outer_step(t, meas, buffers[i].window(t))
-            statuses.append(int(res.mpc.status))
-            solves.append(res.mpc.solve_time_s)
-            _, v0[i], acc[i] = controllers[i].ramp
-        timers["mpc"] += time.perf_counter() - t0
-        rec.mpc_status.append(statuses)
-        rec.mpc_solve_s.append(solves)
-        if judge.over(k, t, load_ne):
-            break
-        for j in range(n_inner):
+        k, j = divmod(tick, n_inner)
+        if j == 0:  # an outer instant: the planner's next way-point, the samples of (27)
+            t = k * dt
             t0 = time.perf_counter()
-            np.add(v0, acc * (j * inner_dt), out=v_ref)
-            cmds = inner.step(pos, vel, quat, rate, v_ref, acc, alt_ref, yaw_ref)
-            t1 = time.perf_counter()
-            world.step(cmds, inner_dt)
-            timers["inner"] += t1 - t0
-            timers["physics"] += time.perf_counter() - t1
-            rec.inner()
-        k += 1
-        if progress is not None and world.time_s >= next_progress:
+            wp_new = source.next()
+            timers["planner"] += time.perf_counter() - t0
+            for i in range(m):
+                control.put_waypoint(i, wp_new.time_s, wp_new.uav_ne_m[i])
+            ref_now = source.at(k)
+            load_ne = world._y[lo : lo + 2].copy()
+            rec.outer_t.append(t)
+            rec.outer_load.append(load_ne)
+            rec.outer_ref.append(ref_now.load_ne_m)
+            rec.outer_l.append(ref_now.l_m)
+            rec.outer_uav_ref.append(ref_now.uav_ne_m)
+            rec.outer_uav.append(pos[:, :2].copy())
+        out = control.step(tick, pos, vel, quat, rate)
+        if out.outer:
+            rec.mpc_status.append([int(r.mpc.status) for r in out.outer])
+            rec.mpc_solve_s.append([r.mpc.solve_time_s for r in out.outer])
+            if judge.over(k, t, load_ne):
+                break
+        t1 = time.perf_counter()
+        world.step(out.motor_commands, inner_dt)
+        timers["physics"] += time.perf_counter() - t1
+        rec.inner()
+        tick += 1
+        if progress is not None and tick % n_inner == 0 and world.time_s >= next_progress:
             next_progress += progress_every_s
             d = np.linalg.norm(world._y[lo : lo + 2] - source.goal_ne_m)
             progress(f"t = {world.time_s:6.1f} s  payload {d:6.1f} m from goal  "
                      f"(wall {time.perf_counter() - wall0:5.1f} s)")
+    timers["mpc"], timers["inner"] = control.timers.outer_s, control.timers.inner_s
     series = rec.arrays()
-    soft = sum(c.mpc.soft_steps for c in controllers)
-    fallback = sum(c.mpc.fallback_steps for c in controllers)
+    soft, fallback = control.soft_steps, control.fallback_steps
     zones = [Zone(tuple(z.centre_ne_m), z.radius_m) for z in mission.zones]
     metrics = evaluate(
         time_s=series["time_s"], uav_pos_m=series["uav_position_ned_m"],

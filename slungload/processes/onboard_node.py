@@ -30,8 +30,9 @@ import numpy as np
 from common.airframe import VehicleParams
 from mavlink_fleet import codec, contract, transport
 from mavlink_fleet.contract import mavlink
+from onboard.control_loop import ControlLoop, ControlStep
 from onboard.flight_controller import OuterLoop, OuterResult
-from onboard.inner_loop import InnerLoopBank, InnerLoopParams, VehicleMeasurement
+from onboard.inner_loop import InnerLoopBank, InnerLoopParams
 from onboard.mpc_params import MpcParams
 from onboard.outer_worker import OuterWorker
 from onboard.waypoint_buffer import WaypointBuffer
@@ -47,23 +48,21 @@ class OnboardNode:
         self.id = uav_id
         self.link = link
         self.mpc = mpc
-        self.outer = OuterLoop(mpc)
-        self.inner = InnerLoopBank(inner, vehicle, 1, gravity_m_s2=gravity_m_s2)
-        self.buffer = WaypointBuffer(mpc.horizon, mpc.dt_s)
-        self.altitude = np.array([altitude_m])
-        self.yaw = np.zeros(1)
+        self._loop_args = (mpc, inner, vehicle)
+        self.altitude_m = altitude_m
+        self.gravity_m_s2 = gravity_m_s2
+        # not lockstep: the outer loop solves in the background, the inner loop keeps its clock
+        self.control = ControlLoop(mpc, inner, vehicle, 1, altitude_m=altitude_m,
+                                   gravity_m_s2=gravity_m_s2, background=not lockstep)
         self.physics = physics_addr
         self.gcs = gcs_addr
         self.lockstep = lockstep
         self.wait_s = waypoint_wait_s
-        self.n_inner = round(mpc.dt_s / inner.dt_s)
-        self.inner_dt = inner.dt_s
         self.armed = False
         self.started = False
         self.done = False
         self.late_waypoints = 0
         self._last_beat = 0.0
-        self._last_outer_k = -1
         self._stepped = False
         self._last_t = -1.0
         self._last_cmd = None
@@ -74,8 +73,18 @@ class OnboardNode:
         # with an autopilot: climb-rate command per metre of altitude error, and its limit
         self.alt_gain_1_s = climb_gain_1_s
         self.max_climb_m_s = max_climb_m_s
-        # not lockstep: the outer loop solves in the background, the inner loop keeps its clock
-        self.worker = None if lockstep else OuterWorker(self.outer)
+
+    @property
+    def outer(self) -> OuterLoop:
+        return self.control.outer[0]
+
+    @property
+    def buffer(self) -> WaypointBuffer:
+        return self.control.buffers[0]
+
+    @property
+    def worker(self) -> OuterWorker | None:
+        return None if self.control.workers is None else self.control.workers[0]
 
     # -- ready before the clock ------------------------------------------------------------
     def warm_up(self) -> float:
@@ -83,12 +92,13 @@ class OnboardNode:
         OuterLoop: cvxpy compiles the MPC once per process; the compiled inner path), so that
         no step of the flight waits for a compiler; returns the seconds it took."""
         t0 = time.perf_counter()
-        outer = OuterLoop(self.mpc)
-        meas = VehicleMeasurement(np.array([0.0, 0.0, -self.altitude[0]]), np.zeros(3),
-                                  np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
-        outer.outer_step(0.0, meas, np.zeros((self.mpc.horizon, 2)))
-        outer.velocity_reference(0.0)
-        warm_up_inner_path(self.inner, self.altitude[0], self.id)
+        scratch = ControlLoop(*self._loop_args, 1, altitude_m=self.altitude_m,
+                              gravity_m_s2=self.gravity_m_s2)
+        for j in range(self.mpc.horizon):
+            scratch.put_waypoint(0, j * self.mpc.dt_s, np.zeros(2))
+        scratch.step(0, np.array([[0.0, 0.0, -self.altitude_m]]), np.zeros((1, 3)),
+                     np.array([[1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 3)))
+        warm_up_inner_path(scratch.inner, self.altitude_m, self.id)
         return time.perf_counter() - t0
 
     # -- receiving ----------------------------------------------------------------------------
@@ -185,16 +195,14 @@ class OnboardNode:
         try:
             self._run()
         finally:
-            if self.worker is not None:
-                self.worker.close()
+            self.control.close()
 
     def _run(self) -> None:
         pending: contract.VehicleTruth | None = None
         while not self.done:
             self._heartbeat()
-            if self.worker is not None:
-                for res in self.worker.results():
-                    self._publish_outer(res)
+            for res in self.control.background_results():
+                self._publish_outer(res)
             s = self._poll(0.05 if pending is None else 0.0)
             if s is not None:
                 pending = s
@@ -221,38 +229,24 @@ class OnboardNode:
             return
         self._last_t = t
         self._stepped = True
+        state = (s.position_ned_m.reshape(1, 3), s.velocity_ned_m_s.reshape(1, 3),
+                 s.quat_wxyz.reshape(1, 4), s.rate_frd_rad_s.reshape(1, 3))
         if t < self.mission_t0 - 1e-9:  # started, but the mission begins at mission_t0: hold
-            self._answer(t, s, np.zeros(2), np.zeros(2))
+            if self.autopilot is not None:
+                self._setpoint(t, s, np.zeros(2), np.zeros(2))
+            else:
+                self._motors(t, self.control.hold(*state))
             return
-        k_inner = int(round(t / self.inner_dt))
-        # the outer step is due at the first state at or after its instant: free-running, an onboard
-        # that fell behind takes only the newest state and may never see the instant itself
-        k = k_inner // self.n_inner
-        if k > self._last_outer_k and self.lockstep:
+        tick = self.control.tick_of(t)
+        if self.lockstep and self.control.outer_due(tick):
             # at its instant, exactly as the in-process runner; the window's last way-point,
             # k + N - 1, was streamed at the previous instant (one ahead): it is normally here
             # already, and waiting for it keeps the run exact
-            self._await_waypoint(t + (self.mpc.horizon - 1) * self.mpc.dt_s)
-            self._outer_step(t, s, k)
-        v_ref, acc = self.outer.velocity_reference(t)
-        self._answer(t, s, v_ref, acc)
-        if k > self._last_outer_k:
-            # not lockstep: this step was answered with the reference as it stood; the solve
-            # goes to the background and its input applies when it is done (otherwise M
-            # onboards' solves, all due at the same instant, would make the next steps'
-            # commands late)
-            self._last_outer_k = k
-            self.worker.submit(t, self._measurement(s), self.buffer.window(t))
-
-    @staticmethod
-    def _measurement(s: contract.VehicleTruth) -> VehicleMeasurement:
-        return VehicleMeasurement(s.position_ned_m, s.velocity_ned_m_s, s.quat_wxyz,
-                                  s.rate_frd_rad_s)
-
-    def _outer_step(self, t: float, s: contract.VehicleTruth, k: int) -> None:
-        """Lockstep: the outer step in line, at its instant."""
-        self._last_outer_k = k
-        self._publish_outer(self.outer.outer_step(t, self._measurement(s), self.buffer.window(t)))
+            self._await_waypoint(self.control.last_waypoint_time_s(tick))
+        out = self.control.step(tick, *state, motors=self.autopilot is None)
+        for res in out.outer:
+            self._publish_outer(res)
+        self._answer(t, s, out)
 
     def _publish_outer(self, res: OuterResult) -> None:
         """The outer step's status, solve time and nominal prediction to the GCS, in one
@@ -267,21 +261,25 @@ class OnboardNode:
                    self.gcs)
         link.flush()
 
-    def _answer(self, t: float, s: contract.VehicleTruth, v_ref: np.ndarray,
-                acc: np.ndarray) -> None:
+    def _answer(self, t: float, s: contract.VehicleTruth, out: ControlStep) -> None:
         """Motor commands (SITL) or a velocity setpoint (autopilot) for the state at t."""
-        if self.autopilot is not None:  # the autopilot's loops fly the velocity reference
-            alt_err = self.altitude[0] + s.position_ned_m[2]
-            climb = float(np.clip(self.alt_gain_1_s * alt_err, -self.max_climb_m_s,
-                                  self.max_climb_m_s))
-            self._last_setpoint = (v_ref, -climb, acc)
-            self.autopilot.update(t, v_ref, -climb, acc)
-            return
-        cmd = self.inner.step(s.position_ned_m.reshape(1, 3), s.velocity_ned_m_s.reshape(1, 3),
-                              s.quat_wxyz.reshape(1, 4), s.rate_frd_rad_s.reshape(1, 3),
-                              v_ref.reshape(1, 2), acc.reshape(1, 2), self.altitude, self.yaw)
+        if self.autopilot is not None:
+            self._setpoint(t, s, out.velocity_ref_ne_m_s[0], out.accel_ne_m_s2[0])
+        else:
+            self._motors(t, out.motor_commands)
+
+    def _motors(self, t: float, cmd: np.ndarray) -> None:
         self._last_cmd = cmd[0].copy()
         self.link.send(contract.actuators(self.link.mav, t, self._last_cmd), self.physics)
+
+    def _setpoint(self, t: float, s: contract.VehicleTruth, v_ref: np.ndarray,
+                  acc: np.ndarray) -> None:
+        """The autopilot's loops fly the velocity reference; the climb rate holds altitude."""
+        alt_err = self.altitude_m + s.position_ned_m[2]
+        climb = float(np.clip(self.alt_gain_1_s * alt_err, -self.max_climb_m_s,
+                              self.max_climb_m_s))
+        self._last_setpoint = (v_ref.copy(), -climb, acc.copy())
+        self.autopilot.update(t, *self._last_setpoint)
 
     def _await_waypoint(self, target_time_s: float) -> None:
         k = self.buffer.step_of(target_time_s)

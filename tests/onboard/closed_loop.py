@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from onboard.control_loop import ControlLoop
 from onboard.flight_controller import OuterLoop
-from onboard.inner_loop import InnerLoopBank, InnerLoopParams, VehicleMeasurement
+from onboard.inner_loop import InnerLoopParams
 from onboard.mpc_params import MpcParams
-from onboard.waypoint_buffer import WaypointBuffer
 from vehicle_sim.params import WorldConfig
 from vehicle_sim.world import InitialState, World, equilibrium_hover
 
@@ -43,33 +43,27 @@ def fly_solo(path: Callable[[float], np.ndarray], duration_s: float, *, altitude
                         uav_velocity_ned_m_s=v0, payload_velocity_ned_m_s=v0[0],
                         uav_quat_wxyz=init.uav_quat_wxyz, rotor_speed_rad_s=init.rotor_speed_rad_s)
     world = World(cfg, init)
-    outer = OuterLoop(mpc)
-    bank = InnerLoopBank(inner, cfg.vehicle, 1)
-    buf = WaypointBuffer(mpc.horizon, mpc.dt_s)
+    control = ControlLoop(mpc, inner, cfg.vehicle, 1, altitude_m=altitude_m)
     for j in range(mpc.horizon - 1):
-        buf.put(j * mpc.dt_s, path(j * mpc.dt_s))
+        control.put_waypoint(0, j * mpc.dt_s, path(j * mpc.dt_s))
     pos, vel, quat, rate = world.uav_views()
-    n_inner = round(mpc.dt_s / inner.dt_s)
     ts, ps, rs, alts, statuses = [], [], [], [], []
-    alt_ref, yaw = np.array([altitude_m]), np.zeros(1)
-    k = 0
-    while k * mpc.dt_s < duration_s:
-        t = k * mpc.dt_s
-        tn = t + (mpc.horizon - 1) * mpc.dt_s
-        buf.put(tn, path(tn))
-        ts.append(t)
-        ps.append(pos[0, :2].copy())
-        rs.append(path(t))
-        res = outer.outer_step(t, VehicleMeasurement(pos[0], vel[0], quat[0], rate[0]),
-                               buf.window(t))
-        statuses.append(res.mpc.status)
-        _, v_start, acc = outer.ramp
-        for j in range(n_inner):
-            if push is not None:
-                world.external_force_ned_n[0] = push(t + j * inner.dt_s)
-            v_ref = (v_start + acc * (j * inner.dt_s)).reshape(1, 2)
-            cmd = bank.step(pos, vel, quat, rate, v_ref, acc.reshape(1, 2), alt_ref, yaw)
-            world.step(cmd, inner.dt_s)
-            alts.append(-pos[0, 2])
-        k += 1
-    return SoloRun(np.array(ts), np.array(ps), np.array(rs), np.array(alts), statuses, outer)
+    tick = 0
+    while (tick // control.n_inner) * mpc.dt_s < duration_s:
+        t = tick * inner.dt_s
+        if tick % control.n_inner == 0:  # an outer instant: the next way-point, the samples
+            t = (tick // control.n_inner) * mpc.dt_s
+            tn = t + (mpc.horizon - 1) * mpc.dt_s
+            control.put_waypoint(0, tn, path(tn))
+            ts.append(t)
+            ps.append(pos[0, :2].copy())
+            rs.append(path(t))
+        if push is not None:
+            world.external_force_ned_n[0] = push(t)
+        out = control.step(tick, pos, vel, quat, rate)
+        statuses += [r.mpc.status for r in out.outer]
+        world.step(out.motor_commands, inner.dt_s)
+        alts.append(-pos[0, 2])
+        tick += 1
+    return SoloRun(np.array(ts), np.array(ps), np.array(rs), np.array(alts), statuses,
+                   control.outer[0])

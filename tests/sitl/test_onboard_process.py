@@ -120,7 +120,7 @@ def test_an_outer_instant_the_onboard_never_saw_still_runs_the_mpc(rig):
     send_state(0.51)
     step_newest()
     assert node.outer.last.time_s == pytest.approx(0.51)
-    assert node._last_outer_k == 1
+    assert node.control.last_outer_k == 1
     send_state(0.52)
     step_newest()
     assert node.outer.last.time_s == pytest.approx(0.51)  # once per instant
@@ -133,7 +133,7 @@ def test_free_running_onboard_answers_the_outer_instant_and_every_state(rig):
         send_state(t)
         step_newest()
     assert commands(len(times)) == pytest.approx(times)
-    assert node._last_outer_k == 1
+    assert node.control.last_outer_k == 1
 
 
 def test_free_running_onboard_answers_states_while_its_mpc_solves(rig):

@@ -1,0 +1,191 @@
+"""The onboard control loop, once: what every UAV runs at each inner step, free of I/O.
+
+The onboard process runs it for its one UAV (n = 1), the in-process runner for all M at once
+(n = M, one compiled inner kernel over the fleet) and the closed-loop tests for a lone UAV; all
+three call ``ControlLoop.step`` and nothing else, so there is one loop to read and to fix.
+
+Time is counted in inner steps ("ticks": t = tick * Delta t_inner, 0.01 s) so that every caller
+evaluates the velocity-reference ramp at the same instants bit for bit:
+
+    tick with tick // n_inner > the last outer step's index      (n_inner = Delta t / Delta t_inner)
+        outer step of every UAV: way-point window (N) -> reference layer (19)-(20)
+                                 -> tube MPC (21)-(26) -> u_k; ramp (t_k, V_ref(t_k), u_k)
+    every tick
+        V_ref(t) = V_ref(t_k) + u_k tau,  tau = clamp(t - t_k, 0, Delta t)    (integration rule,
+                                                              ``onboard.flight_controller``)
+        inner loop (velocity PIDs, attitude, altitude, mixer) -> motor commands (n, 4)
+
+In line (``background=False``: lockstep SITL, the in-process runner) the outer step runs at its
+tick before that tick's command. In the background (free-running SITL, a real autopilot: the
+clock does not wait for the solver) the tick is answered with the ramp as it stands and the
+solve goes to ``onboard.outer_worker``; its input applies when it is done.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.airframe import GRAVITY_M_S2, VehicleParams
+from onboard.flight_controller import OuterLoop, OuterResult
+from onboard.inner_loop import InnerLoopBank, InnerLoopParams, VehicleMeasurement
+from onboard.mpc_params import MpcParams
+from onboard.outer_worker import OuterWorker
+from onboard.waypoint_buffer import WaypointBuffer
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """What one tick decided for the n UAVs. The arrays are the loop's own buffers (no copy
+    per tick): valid until the next ``step``."""
+
+    tick: int  # inner step index: t = tick * Delta t_inner
+    velocity_ref_ne_m_s: np.ndarray  # (n, 2) V_ref at this tick
+    accel_ne_m_s2: np.ndarray  # (n, 2) u of the ramp in force (the inner loop's feed-forward)
+    motor_commands: np.ndarray | None  # (n, 4) normalised; None when asked for no inner loop
+    outer: tuple[OuterResult, ...] = ()  # the outer steps solved in line at this tick
+
+
+@dataclass
+class LoopTimers:
+    """Wall seconds spent in the two loops (for the runner's breakdown)."""
+
+    outer_s: float = 0.0
+    inner_s: float = 0.0
+    solves: int = field(default=0)
+
+
+class ControlLoop:
+    """The onboard control of n UAVs: per UAV a way-point buffer and an outer loop (reference
+    layer + tube MPC), one inner-loop bank over all n."""
+
+    def __init__(self, mpc: MpcParams, inner: InnerLoopParams, vehicle: VehicleParams,
+                 n: int = 1, *, altitude_m: float | np.ndarray,
+                 gravity_m_s2: float = GRAVITY_M_S2, background: bool = False) -> None:
+        n_inner = round(mpc.dt_s / inner.dt_s)
+        if n_inner < 1 or abs(n_inner * inner.dt_s - mpc.dt_s) > 1e-9:
+            raise ValueError(f"mpc.dt_s = {mpc.dt_s} is not a multiple of "
+                             f"inner.dt_s = {inner.dt_s}")
+        self.mpc_params = mpc
+        self.n = n
+        self.n_inner = n_inner
+        self.inner_dt_s = inner.dt_s
+        self.outer = [OuterLoop(mpc) for _ in range(n)]
+        self.buffers = [WaypointBuffer(mpc.horizon, mpc.dt_s) for _ in range(n)]
+        self.inner = InnerLoopBank(inner, vehicle, n, gravity_m_s2=gravity_m_s2)
+        self.altitude_m = np.broadcast_to(np.asarray(altitude_m, dtype=float), (n,)).copy()
+        self.yaw_rad = np.zeros(n)
+        self.workers = [OuterWorker(o) for o in self.outer] if background else None
+        self.last_outer_k = -1
+        self.timers = LoopTimers()
+        # the ramps gathered as arrays (one inner step must not loop over n in Python)
+        self._ramp_v0 = np.zeros((n, 2))
+        self._ramp_acc = np.zeros((n, 2))
+        self._ramp_tick = np.zeros(n, dtype=np.int64)
+        self._ramps: list[tuple | None] = [None] * n
+        self._v_ref = np.zeros((n, 2))
+        self._zeros = np.zeros((n, 2))
+
+    # -- way-points ---------------------------------------------------------------------------
+    def put_waypoint(self, i: int, time_s: float, ne_m: np.ndarray) -> bool:
+        """Way-point of UAV i (0-based) for target time time_s; False if stale or duplicate."""
+        return self.buffers[i].put(time_s, ne_m)
+
+    def tick_of(self, time_s: float) -> int:
+        """The inner step index of a time (a measurement's stamp)."""
+        return int(round(time_s / self.inner_dt_s))
+
+    def outer_due(self, tick: int) -> bool:
+        """An outer step is due at the first tick at or after its instant (an onboard that fell
+        behind may never see the instant itself)."""
+        return tick // self.n_inner > self.last_outer_k
+
+    def last_waypoint_time_s(self, tick: int) -> float:
+        """Target time of the newest way-point the window of tick's outer step holds (index
+        k + N - 1): in line, the caller may wait for it to arrive."""
+        return (tick * self.inner_dt_s) + (self.mpc_params.horizon - 1) * self.mpc_params.dt_s
+
+    # -- the loop -------------------------------------------------------------------------------
+    def step(self, tick: int, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray,
+             rate: np.ndarray, *, motors: bool = True) -> ControlStep:
+        """One tick for the measured states (pos, vel (n, 3) NED; quat (n, 4) wxyz; rate (n, 3)
+        FRD): the outer step when one is due, then the velocity reference and (``motors``) the
+        inner loop's motor commands. ``motors=False``: a real autopilot flies the reference."""
+        due = self.outer_due(tick)
+        k = tick // self.n_inner
+        # at the instant itself its time is k Delta t exactly (as the way-points are stamped)
+        t = k * self.mpc_params.dt_s if tick == k * self.n_inner else tick * self.inner_dt_s
+        results: tuple[OuterResult, ...] = ()
+        if due and self.workers is None:
+            t0 = time.perf_counter()
+            results = tuple(self.outer[i].outer_step(t, self._measurement(i, pos, vel, quat,
+                                                                          rate),
+                                                     self.buffers[i].window(t))
+                            for i in range(self.n))
+            self.timers.outer_s += time.perf_counter() - t0
+            self.timers.solves += self.n
+            self.last_outer_k = k
+        v_ref, acc = self._reference(tick, refresh=due or self.workers is not None)
+        cmd = None
+        if motors:
+            t0 = time.perf_counter()
+            cmd = self.inner.step(pos, vel, quat, rate, v_ref, acc, self.altitude_m, self.yaw_rad)
+            self.timers.inner_s += time.perf_counter() - t0
+        if due and self.workers is not None:
+            # answered with the ramp as it stood; the solves go to the background (M onboards'
+            # solves all fall on the same instant and would make the next ticks' commands late)
+            self.last_outer_k = k
+            for i, worker in enumerate(self.workers):
+                worker.submit(t, self._measurement(i, pos, vel, quat, rate),
+                              self.buffers[i].window(t))
+        return ControlStep(tick, v_ref, acc, cmd, results)
+
+    def hold(self, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray, rate: np.ndarray,
+             ) -> np.ndarray:
+        """Motor commands that hold the UAVs where they are (zero velocity reference): before
+        the mission's first instant."""
+        return self.inner.step(pos, vel, quat, rate, self._zeros, self._zeros, self.altitude_m,
+                               self.yaw_rad)
+
+    def background_results(self) -> list[OuterResult]:
+        """The outer steps the background workers finished since the last call, in order."""
+        if self.workers is None:
+            return []
+        return [r for w in self.workers for r in w.results()]
+
+    def close(self) -> None:
+        for w in self.workers or ():
+            w.close()
+
+    # -- MPC counters -----------------------------------------------------------------------------
+    @property
+    def soft_steps(self) -> int:
+        return sum(o.mpc.soft_steps for o in self.outer)
+
+    @property
+    def fallback_steps(self) -> int:
+        return sum(o.mpc.fallback_steps for o in self.outer)
+
+    # -- internals --------------------------------------------------------------------------------
+    @staticmethod
+    def _measurement(i: int, pos, vel, quat, rate) -> VehicleMeasurement:
+        return VehicleMeasurement(pos[i], vel[i], quat[i], rate[i])
+
+    def _reference(self, tick: int, *, refresh: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(V_ref (n, 2), u (n, 2)) at tick by the integration rule, tau clamped to [0, Delta t]
+        (a ramp is followed for one outer step; a late solve does not extrapolate it). The ramps
+        change only at outer steps (``refresh``: one ran, or may have, in the background)."""
+        for i, outer in enumerate(self.outer if refresh else ()):
+            ramp = outer.ramp  # replaced as one tuple by the outer step (maybe in a thread)
+            if ramp is not self._ramps[i]:
+                self._ramps[i] = ramp
+                t_k, v_k, u_k = ramp
+                self._ramp_tick[i] = round(t_k / self.inner_dt_s)
+                self._ramp_v0[i] = v_k
+                self._ramp_acc[i] = u_k
+        tau = np.clip(tick - self._ramp_tick, 0, self.n_inner) * self.inner_dt_s
+        np.multiply(self._ramp_acc, tau[:, None], out=self._v_ref)
+        np.add(self._ramp_v0, self._v_ref, out=self._v_ref)
+        return self._v_ref, self._ramp_acc
