@@ -10,6 +10,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
+_BOOLS = (bool, np.bool_)
+
 
 def allowed_range(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> str:
     """The interval as the messages write it: "[0, 10]", "(0, inf)"."""
@@ -30,7 +34,7 @@ def check_number(
     """The value as a float; refuse a bool, a non-number, a non-finite value, or one outside
     [lo, hi] (open ends where asked)."""
     allowed = allowed_range(lo, hi, lo_open=lo_open, hi_open=hi_open)
-    if isinstance(value, bool):
+    if isinstance(value, _BOOLS):
         raise ValueError(f"{name} = {value!r} is not a number; allowed range {allowed}")
     try:
         v = float(value)  # type: ignore[arg-type]
@@ -63,7 +67,7 @@ def check_positive(name: str, value: object) -> None:
 def check_int(name: str, value: object, lo: int, hi: int) -> int:
     """The value as an int in [lo, hi]; an integral float (10.0) is accepted, 10.5, NaN, a bool
     or a string are not."""
-    if isinstance(value, bool) or not isinstance(value, int):
+    if isinstance(value, _BOOLS) or not isinstance(value, int | np.integer):
         if isinstance(value, float) and math.isfinite(value) and value.is_integer():
             value = int(value)
         else:
@@ -84,6 +88,8 @@ def check_vector(
     hi_open: bool = False,
 ) -> tuple[float, ...]:
     """The value as a tuple of ``length`` finite numbers, each in [lo, hi]."""
+    if isinstance(value, str | bytes):
+        raise ValueError(f"{name} = {value!r} is not a vector of {length} numbers")
     try:
         items = list(value)  # type: ignore[call-overload]
     except TypeError:

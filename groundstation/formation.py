@@ -18,18 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from common.validation import check_number
 from groundstation.obstacles import PAPER_SAFETY_DISTANCE_M
 
 
-def _require_finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise ValueError(f"formation.{name} = {value!r} must be a finite number")
-
-
 def _require_positive(name: str, value: float) -> None:
-    _require_finite(name, value)
-    if value <= 0.0:
-        raise ValueError(f"formation.{name} = {value!r} must be > 0")
+    check_number(f"formation.{name}", value, 0.0, math.inf, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -71,11 +65,7 @@ class FormationParams:
         _require_positive("wire_length_m", self.wire_length_m)
         _require_positive("l_min_m", self.l_min_m)
         _require_positive("l_max_m", self.l_max_m)
-        _require_finite("safety_distance_m", self.safety_distance_m)
-        if self.safety_distance_m < 0.0:
-            raise ValueError(
-                f"formation.safety_distance_m = {self.safety_distance_m!r} must be >= 0"
-            )
+        check_number("formation.safety_distance_m", self.safety_distance_m, 0.0)
         if self.angles_rad is None:
             angles = tuple(2.0 * math.pi * i / self.n_uavs for i in range(1, self.n_uavs + 1))
             object.__setattr__(self, "angles_rad", angles)

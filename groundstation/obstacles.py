@@ -28,6 +28,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from common.validation import check_int, check_number, check_vector
+
 if TYPE_CHECKING:
     from groundstation.formation import FormationParams
 
@@ -63,8 +65,7 @@ def delta_from_tube(position_extent_m: float, delta_z_half_width_m: float) -> fl
         ("position_extent_m", position_extent_m),
         ("delta_z_half_width_m", delta_z_half_width_m),
     ):
-        if not math.isfinite(value) or value < 0.0:
-            raise ValueError(f"delta_from_tube: {name} = {value!r} must be finite and >= 0")
+        check_number(f"delta_from_tube: {name}", value, 0.0)
     return float(position_extent_m) + math.sqrt(2.0) * float(delta_z_half_width_m)
 
 
@@ -91,17 +92,12 @@ class NoFlyZone:
 
     def __post_init__(self) -> None:
         label = self.name or "no-fly zone"
-        centre = np.array(self.centre_ne_m, dtype=float).reshape(-1)
-        if centre.shape != (2,) or not np.all(np.isfinite(centre)):
-            raise ValueError(
-                f"{label}.centre_ne_m = {self.centre_ne_m!r} must be two finite numbers "
-                "[north, east]"
-            )
+        given = self.centre_ne_m
+        flat = np.ravel(given) if isinstance(given, np.ndarray) else given
+        centre = np.array(check_vector(f"{label}.centre_ne_m", flat, 2), dtype=float)
         centre.flags.writeable = False
         object.__setattr__(self, "centre_ne_m", centre)
-        radius = float(self.radius_m)
-        if not math.isfinite(radius) or radius <= 0.0:
-            raise ValueError(f"{label}.radius_m = {self.radius_m!r} must be finite and > 0")
+        radius = check_number(f"{label}.radius_m", self.radius_m, 0.0, math.inf, lo_open=True)
         object.__setattr__(self, "radius_m", radius)
 
 
@@ -124,8 +120,7 @@ class ZonePolytope:
     @classmethod
     def around(cls, zone: NoFlyZone, inflated_radius_m: float, *, n_edges: int) -> ZonePolytope:
         """Circumscribe the circle (zone.centre_ne_m, inflated_radius_m) with n_edges edges."""
-        if isinstance(n_edges, bool) or not isinstance(n_edges, (int, np.integer)) or n_edges < 3:
-            raise ValueError(f"n_edges = {n_edges!r} must be an integer >= 3")
+        n_edges = check_int("n_edges", n_edges, 3, 1_000)
         theta = 2.0 * math.pi * np.arange(n_edges) / n_edges
         normals = np.column_stack([np.cos(theta), np.sin(theta)])
         offsets = normals @ zone.centre_ne_m + inflated_radius_m

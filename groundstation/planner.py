@@ -54,6 +54,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
+from common.validation import check_number
 from groundstation.formation import FormationParams
 from groundstation.obstacles import (
     NoFlyZone,
@@ -289,9 +290,8 @@ class ReferencePlanner:
         """
         p = self.params
         start = frozen_ne("start_ne_m", start_ne_m)
-        l0 = self.formation.l_max_m if start_l_m is None else float(start_l_m)
-        if not math.isfinite(l0):
-            raise ValueError(f"planner.start_l_m = {start_l_m!r} must be a finite number")
+        l0 = (self.formation.l_max_m if start_l_m is None
+              else check_number("planner.start_l_m", start_l_m))
         self._goal_ne = p.goal_ne_m if goal_ne_m is None else frozen_ne("goal_ne_m", goal_ne_m)
         self.held_steps = 0
         uav = self.formation.uav_waypoints_ne(start, l0)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from common.validation import check_int, check_number, check_vector
 from groundstation.obstacles import PAPER_EPSILON_POSITION_EXTENT_M
 
 PAPER_X_POSITION_BOUNDS_M = (0.0, 110.0)
@@ -19,9 +20,10 @@ _PAPER_REGION_HI = PAPER_X_POSITION_BOUNDS_M[1] - PAPER_EPSILON_POSITION_EXTENT_
 
 
 def frozen_ne(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    arr = np.array(value, dtype=float).reshape(-1)
-    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"planner.{name} = {value!r} must be two finite numbers [north, east]")
+    """A read-only (2,) [north, east] array of finite numbers; else a ValueError naming
+    ``planner.<name>``."""
+    flat = np.ravel(value) if isinstance(value, np.ndarray) else value
+    arr = np.array(check_vector(f"planner.{name}", flat, 2), dtype=float)
     arr.flags.writeable = False
     return arr
 
@@ -87,20 +89,15 @@ class PlannerParams:
         for name in ("goal_ne_m", "region_lo_ne_m", "region_hi_ne_m"):
             object.__setattr__(self, name, frozen_ne(name, getattr(self, name)))
         positive = ("dt_s", "cruise_speed_m_s", "gamma", "goal_radius_m", "escape_window_s",
-                    "max_accel_m_s2", "l_rate_max_m_s")
-        non_negative = ("escape_min_progress_m",)
-        for name in (*positive, *non_negative, "t_weight", "beta"):
-            value = getattr(self, name)
-            if name in ("max_accel_m_s2", "l_rate_max_m_s") and value == math.inf:
-                continue  # off: the paper's constraint
-            if not math.isfinite(value):
-                raise ValueError(f"planner.{name} = {value!r} must be a finite number")
+                    "t_weight")
         for name in positive:
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"planner.{name} = {getattr(self, name)!r} must be > 0")
-        for name in non_negative:
-            if getattr(self, name) < 0.0:
-                raise ValueError(f"planner.{name} = {getattr(self, name)!r} must be >= 0")
+            check_number(f"planner.{name}", getattr(self, name), 0.0, math.inf, lo_open=True)
+        check_number("planner.escape_min_progress_m", self.escape_min_progress_m, 0.0)
+        for name in ("max_accel_m_s2", "l_rate_max_m_s"):  # inf: off (the paper's constraint)
+            value = getattr(self, name)
+            if value != math.inf:
+                check_number(f"planner.{name}", value, 0.0, math.inf, lo_open=True)
+        check_number("planner.beta", self.beta, 0.0, 1.0, lo_open=True, hi_open=True)
         full_speed_progress = self.escape_window_s * self.cruise_speed_m_s
         if not self.escape_min_progress_m < full_speed_progress:
             raise ValueError(
@@ -113,12 +110,8 @@ class PlannerParams:
                 f"planner.t_weight = {self.t_weight!r} must be > planner.gamma = {self.gamma!r} "
                 "(T > gamma I > 0)"
             )
-        if not 0.0 < self.beta < 1.0:
-            raise ValueError(f"planner.beta = {self.beta!r} must be in (0, 1)")
-        for name, low in (("horizon_n", 1), ("n_edges", 3)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-                raise ValueError(f"planner.{name} = {value!r} must be an integer >= {low}")
+        check_int("planner.horizon_n", self.horizon_n, 1, 10_000)
+        check_int("planner.n_edges", self.n_edges, 3, 1_000)
         if not np.all(self.region_lo_ne_m < self.region_hi_ne_m):
             raise ValueError(
                 f"planner.region_lo_ne_m = {self.region_lo_ne_m.tolist()} must be < "

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from common.validation import check_number, check_vector
+
 
 @dataclass(frozen=True)
 class ProgressReport:
@@ -61,17 +63,11 @@ class ProgressMonitor:
         min_progress_m: float,
         goal_radius_m: float,
     ) -> None:
-        goal = np.array(goal_ne_m, dtype=float).reshape(-1)
-        if goal.shape != (2,) or not np.all(np.isfinite(goal)):
-            raise ValueError(f"progress.goal_ne_m = {goal_ne_m!r} must be two finite numbers")
-        for name, value, strict in (
-            ("window_s", window_s, True),
-            ("min_progress_m", min_progress_m, False),
-            ("goal_radius_m", goal_radius_m, False),
-        ):
-            if not math.isfinite(value) or value < 0.0 or (strict and value == 0.0):
-                bound = "> 0" if strict else ">= 0"
-                raise ValueError(f"progress.{name} = {value!r} must be finite and {bound}")
+        flat = np.ravel(goal_ne_m) if isinstance(goal_ne_m, np.ndarray) else goal_ne_m
+        goal = np.array(check_vector("progress.goal_ne_m", flat, 2), dtype=float)
+        check_number("progress.window_s", window_s, 0.0, math.inf, lo_open=True)
+        check_number("progress.min_progress_m", min_progress_m, 0.0)
+        check_number("progress.goal_radius_m", goal_radius_m, 0.0)
         self.goal_ne_m = goal
         self.window_s = float(window_s)
         self.min_progress_m = float(min_progress_m)

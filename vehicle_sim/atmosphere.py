@@ -116,6 +116,8 @@ import numba
 import numpy as np
 import scipy.fft
 
+from common.validation import check_number, check_vector
+
 __all__ = [
     "AtmosphereConfig",
     "Atmosphere",
@@ -162,32 +164,13 @@ COL_WIND_N, COL_WIND_E, COL_WIND_D, COL_RATE_N, COL_RATE_E, COL_RATE_D = range(6
 def _checked_float(
     where: str, value: object, lo: float, hi: float, *, lo_open: bool = False
 ) -> float:
-    """``value`` as a float in [lo, hi] (or (lo, hi]); ValueError naming ``where`` otherwise."""
-    bracket = "(" if lo_open else "["
-    allowed = f"{bracket}{lo:g}, {hi:g}]"
-    if isinstance(value, bool | np.bool_):
-        raise ValueError(f"{where} = {value!r} is not a number (allowed range {allowed})")
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{where} = {value!r} is not a number (allowed range {allowed})") from None
-    below = v <= lo if lo_open else v < lo
-    if not math.isfinite(v) or below or v > hi:
-        raise ValueError(f"{where} = {v!r} is out of range {allowed}")
-    return v
+    """``value`` as a float in [lo, hi] (or (lo, hi]); the one wording of common.validation."""
+    return check_number(where, value, lo, hi, lo_open=lo_open)
 
 
 def _checked_vector(where: str, value: object, lo: float, hi: float) -> tuple[float, float, float]:
-    """``value`` as a 3-tuple of floats, each in [lo, hi]; ValueError naming ``where`` otherwise."""
-    if isinstance(value, str | bytes):
-        raise ValueError(f"{where} = {value!r} is not a 3-vector of numbers")
-    try:
-        items = list(value)  # type: ignore[call-overload]
-    except TypeError:
-        raise ValueError(f"{where} = {value!r} is not a 3-vector of numbers") from None
-    if len(items) != 3:
-        raise ValueError(f"{where} = {value!r} has {len(items)} elements, expected 3 (N, E, D)")
-    return tuple(_checked_float(f"{where}[{i}]", x, lo, hi) for i, x in enumerate(items))  # type: ignore[return-value]
+    """``value`` as a 3-tuple (N, E, D) of floats, each in [lo, hi]."""
+    return check_vector(where, value, 3, lo, hi)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)

@@ -108,11 +108,11 @@ def test_wires_vs_zones_condition_names_the_zone():
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (((0.0, 0.0), -1.0), r"radius_m = -1\.0 must be finite and > 0"),
-        (((0.0, 0.0), 0.0), r"radius_m = 0\.0 must be finite and > 0"),
-        (((0.0, 0.0), float("nan")), r"radius_m = nan must be finite"),
-        (((0.0, float("nan")), 1.0), r"centre_ne_m = .* must be two finite numbers"),
-        (((0.0, 1.0, 2.0), 1.0), r"centre_ne_m = .* must be two finite numbers"),
+        (((0.0, 0.0), -1.0), r"radius_m = -1\.0 is out of range \(0, inf\)"),
+        (((0.0, 0.0), 0.0), r"radius_m = 0\.0 is out of range \(0, inf\)"),
+        (((0.0, 0.0), float("nan")), r"radius_m = nan is not finite"),
+        (((0.0, float("nan")), 1.0), r"centre_ne_m\[1\] = nan is not finite"),
+        (((0.0, 1.0, 2.0), 1.0), r"centre_ne_m = .* must have 2 components, not 3"),
     ],
 )
 def test_bad_zone_names_the_field(args, message):
@@ -121,7 +121,7 @@ def test_bad_zone_names_the_field(args, message):
 
 
 def test_bad_edge_count():
-    with pytest.raises(ValueError, match=r"n_edges = 2 must be an integer >= 3"):
+    with pytest.raises(ValueError, match=r"n_edges = 2 is out of range \[3, 1000\]"):
         zone_polytopes([ZONE], FORMATION, n_edges=2)
 
 

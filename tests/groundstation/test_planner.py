@@ -348,21 +348,23 @@ def test_direct_and_cvxpy_backends_solve_each_step_alike():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"beta": 1.0}, r"^planner\.beta = 1\.0 must be in \(0, 1\)$"),
-        ({"beta": 0.0}, r"^planner\.beta = 0\.0 must be in \(0, 1\)$"),
-        ({"beta": float("nan")}, r"^planner\.beta = nan must be a finite number$"),
-        ({"dt_s": float("nan")}, r"^planner\.dt_s = nan must be a finite number$"),
-        ({"cruise_speed_m_s": -2.0}, r"^planner\.cruise_speed_m_s = -2\.0 must be > 0$"),
-        ({"gamma": 0.0}, r"^planner\.gamma = 0\.0 must be > 0$"),
+        ({"beta": 1.0}, r"^planner\.beta = 1\.0 is out of range \(0, 1\)$"),
+        ({"beta": 0.0}, r"^planner\.beta = 0\.0 is out of range \(0, 1\)$"),
+        ({"beta": float("nan")}, r"^planner\.beta = nan is not finite; allowed range \(0, 1\)$"),
+        ({"dt_s": float("nan")}, r"^planner\.dt_s = nan is not finite; allowed range \(0, inf\)$"),
+        ({"cruise_speed_m_s": -2.0}, r"^planner\.cruise_speed_m_s = -2\.0 is out of range \(0, inf\)$"),
+        ({"gamma": 0.0}, r"^planner\.gamma = 0\.0 is out of range \(0, inf\)$"),
         ({"t_weight": 1.0}, r"^planner\.t_weight = 1\.0 must be > planner\.gamma = 1\.0"),
-        ({"n_edges": 2}, r"^planner\.n_edges = 2 must be an integer >= 3$"),
-        ({"horizon_n": 0}, r"^planner\.horizon_n = 0 must be an integer >= 1$"),
-        ({"goal_ne_m": (1.0, float("nan"))}, r"^planner\.goal_ne_m = .* two finite numbers"),
+        ({"n_edges": 2}, r"^planner\.n_edges = 2 is out of range \[3, 1000\]$"),
+        ({"horizon_n": 0}, r"^planner\.horizon_n = 0 is out of range \[1, 10000\]$"),
+        ({"goal_ne_m": (1.0, float("nan"))}, r"^planner\.goal_ne_m\[1\] = nan is not finite"),
         (
             {"region_lo_ne_m": (120.0, 0.0)},
             r"^planner\.region_lo_ne_m = \[120\.0, 0\.0\] must be < planner\.region_hi",
         ),
         ({"escape_min_progress_m": 4.0}, r"^planner\.escape_min_progress_m = 4\.0 must be <"),
+        ({"beta": True}, r"^planner\.beta = True is not a number; allowed range \(0, 1\)$"),
+        ({"goal_ne_m": "north"}, r"^planner\.goal_ne_m = 'north' is not a vector of 2 numbers$"),
     ],
 )
 def test_bad_planner_params_name_the_field(kwargs, message):
@@ -428,7 +430,7 @@ def test_stall_that_clears_stays_on_record():
 
 
 def test_progress_monitor_rejects_bad_input():
-    with pytest.raises(ValueError, match=r"progress\.window_s = 0\.0 must be finite and > 0"):
+    with pytest.raises(ValueError, match=r"progress\.window_s = 0\.0 is out of range \(0, inf\)"):
         ProgressMonitor(GOAL, window_s=0.0, min_progress_m=0.5, goal_radius_m=0.5)
     with pytest.raises(ValueError, match=r"progress\.min_progress_m = nan"):
         ProgressMonitor(GOAL, window_s=1.0, min_progress_m=float("nan"), goal_radius_m=0.5)
