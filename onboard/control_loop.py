@@ -24,7 +24,7 @@ solve goes to ``onboard.outer_worker``; its input applies when it is done.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -54,7 +54,6 @@ class LoopTimers:
 
     outer_s: float = 0.0
     inner_s: float = 0.0
-    solves: int = field(default=0)
 
 
 class ControlLoop:
@@ -125,7 +124,6 @@ class ControlLoop:
                                                      self.buffers[i].window(t))
                             for i in range(self.n))
             self.timers.outer_s += time.perf_counter() - t0
-            self.timers.solves += self.n
             self.last_outer_k = k
         v_ref, acc = self._reference(tick, refresh=due or self.workers is not None)
         cmd = None
