@@ -11,6 +11,8 @@ Planning: `formation` (geometry (9)-(10) and bounds (13a)-(13b)), `obstacles` (n
 polytopes, active edges, delta from the onboard tube), `planner` (the receding-horizon problem in
 cvxpy + Clarabel, with an escape from local minima that the paper does not have), `progress`
 (stall detection). Around them: `mission` (mission files), `reference_source` (planner or given
-trajectory), `runner` (the whole system in one process), `metrics`, `figures`, `run_folder`.
+trajectory), `runner` (the whole system in one process), `run_series` (a run's time series as
+one RunSeries, recorded at the outer instants by the OuterRecorder the runner and the ground
+station share), `metrics` (from a RunSeries), `figures`, `run_folder`.
 The planning modules are plain library code: no sockets, no file I/O.
 """

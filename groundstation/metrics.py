@@ -14,6 +14,7 @@ import numpy as np
 
 from common.frames import tilt_rad
 from common.validation import check_range
+from groundstation.run_series import RunSeries
 
 METRIC_KEYS = (
     "completed",
@@ -120,16 +121,10 @@ def _jsonable(v):
 
 
 def evaluate(
+    series: RunSeries,
     *,
-    time_s: np.ndarray,
-    uav_pos_m: np.ndarray,
-    uav_quat_wxyz: np.ndarray,
-    payload_pos_m: np.ndarray,
-    wire_tension_n: np.ndarray,
     wire_length_m: float,
     slack_time_s: np.ndarray,
-    outer_payload_ne_m: np.ndarray,
-    outer_reference_ne_m: np.ndarray,
     zones: list[Zone],
     uav_radius_m: float,
     goal_ne_m: np.ndarray,
@@ -142,16 +137,21 @@ def evaluate(
 ) -> RunMetrics:
     """Metrics and the completion verdict of a run from its time series.
 
-    time_s (T,), uav_pos_m (T, M, 3), uav_quat_wxyz (T, M, 4), payload_pos_m (T, 3),
-    wire_tension_n (T, M) at the inner rate; outer_* (K, 2) at the outer samples.
+    The inner-rate series give everything but E (27)-(29), which comes from the outer
+    samples. ``slack_time_s`` (M,) is the caller's: the in-process runner's is the world's
+    (accumulated at the physics rate), the ground station's ``series.sampled_slack_time_s()``.
     ``finished``: the reference reached its goal/end before the time limit.
     """
-    e = tracking_errors_m(outer_payload_ne_m, outer_reference_ne_m)
+    time_s = series.time_s
+    uav_pos_m = series.uav_position_ned_m
+    payload_pos_m = series.payload_position_ned_m
+    wire_tension_n = series.wire_tension_n
+    e = tracking_errors_m(series.outer_payload_ne_m, series.outer_reference_ne_m)
     clear = zone_clearances_m(uav_pos_m[:, :, :2], zones, uav_radius_m)
     min_clear = float(clear.min()) if clear.size else None
     sep = min_pair_distance_m(uav_pos_m)
     min_sep = float(sep.min()) if np.isfinite(sep).all() else None
-    tilt = np.degrees(tilt_rad(uav_quat_wxyz))
+    tilt = np.degrees(tilt_rad(series.uav_quat_wxyz))
     lengths = np.linalg.norm(uav_pos_m - payload_pos_m[:, None, :], axis=-1)
     taut = wire_tension_n > 0
     len_err = float(np.max(np.abs(lengths[taut] - wire_length_m))) if taut.any() else 0.0

@@ -11,6 +11,7 @@ from matplotlib.patches import Circle
 
 from common.frames import euler_from_quat
 from groundstation.metrics import min_pair_distance_m, tracking_errors_m
+from groundstation.run_series import RunSeries
 
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
            "tab:pink", "tab:gray")
@@ -31,16 +32,16 @@ def _draw_zones(ax, zones, d_uav: float, delta: float) -> None:
         ax.text(c[1], c[0], f"{k + 1}", ha="center", va="center", fontsize=9)
 
 
-def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
+def draw_run(series: RunSeries, meta: dict, out_dir: Path) -> list[Path]:
     """Write the run's PNG figures into out_dir; return their paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    t = series["time_s"]
-    uav = series["uav_position_ned_m"]
-    load = series["payload_position_ned_m"]
-    ot = series["outer_time_s"]
-    ref = series["outer_reference_ne_m"]
-    m = uav.shape[1]
+    t = series.time_s
+    uav = series.uav_position_ned_m
+    load = series.payload_position_ned_m
+    ot = series.outer_time_s
+    ref = series.outer_reference_ne_m
+    m = series.n_uavs
     zones = _zones(meta)
     d_uav = float(meta.get("uav_radius_m", 0.3))
     delta = float(meta.get("safety_distance_m", 0.0))
@@ -64,7 +65,7 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
     paths.append(_save(fig, out_dir / "paths.png"))
 
     fig, ax = _subplots(figsize=(8, 3.5))
-    e = tracking_errors_m(series["outer_payload_ne_m"], ref)
+    e = tracking_errors_m(series.outer_payload_ne_m, ref)
     ax.plot(ot, e, "k")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("E(i) (m)")
@@ -105,7 +106,7 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
 
     fig, ax = _subplots(figsize=(8, 3.5))
     for i in range(m):
-        ax.plot(t, series["wire_tension_n"][:, i], color=COLOURS[i % 8], lw=0.8,
+        ax.plot(t, series.wire_tension_n[:, i], color=COLOURS[i % 8], lw=0.8,
                 label=f"wire {i + 1}")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("tension (N)")
@@ -115,7 +116,7 @@ def draw_run(series: dict, meta: dict, out_dir: Path) -> list[Path]:
     paths.append(_save(fig, out_dir / "wire_tensions.png"))
 
     fig, ax = _subplots(figsize=(8, 3.5))
-    eul = np.degrees(euler_from_quat(series["uav_quat_wxyz"][:, 0]))
+    eul = np.degrees(euler_from_quat(series.uav_quat_wxyz[:, 0]))
     for k, name in enumerate(("roll", "pitch", "yaw")):
         ax.plot(t, eul[:, k], lw=0.8, label=name)
     ax.set_xlabel("time (s)")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation.run_series import RunSeries
 from slungload.figures import draw_run
 from slungload.mission import Mission, mission_to_toml
 
@@ -23,13 +24,13 @@ def run_meta(mission: Mission) -> dict:
     }
 
 
-def write_run(out_dir: Path, mission: Mission, metrics: dict, series: dict,
+def write_run(out_dir: Path, mission: Mission, metrics: dict, series: RunSeries,
               extra: dict | None = None) -> Path:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     meta = run_meta(mission)
     (out / "mission.toml").write_text(mission_to_toml(mission))
-    np.savez_compressed(out / "timeseries.npz", **series,
+    np.savez_compressed(out / "timeseries.npz", **series.to_arrays(),
                         **{f"meta_{k}": np.asarray(v) for k, v in meta.items()})
     doc = dict(metrics)
     if extra:
@@ -68,14 +69,18 @@ def draw_beta_study(mission: Mission, out: Path) -> Path:
                                 f"{mission.name}: payload reference paths by beta (Fig. 7)")
 
 
-def load_series(run_dir: Path) -> tuple[dict, dict]:
+def load_series(run_dir: Path) -> tuple[RunSeries, dict]:
     """(series, meta) of a run folder's timeseries.npz."""
     path = Path(run_dir) / "timeseries.npz"
     if not path.is_file():
         raise ValueError(f"{run_dir} holds no timeseries.npz (not a run folder)")
     with np.load(path) as npz:
-        series = {k: npz[k] for k in npz.files if not k.startswith("meta_")}
-        meta = {k[5:]: npz[k] for k in npz.files if k.startswith("meta_")}
+        arrays = {k: npz[k] for k in npz.files}
+    try:
+        series = RunSeries.from_arrays(arrays)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    meta = {k[5:]: v for k, v in arrays.items() if k.startswith("meta_")}
     meta = {k: (str(v) if v.dtype.kind in "US" else v) for k, v in meta.items()}
     return series, meta
 

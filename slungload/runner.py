@@ -19,6 +19,7 @@ import numpy as np
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from groundstation.planner import ReferencePlanner
 from groundstation.reference_source import PlannerSource, TrajectorySource
+from groundstation.run_series import OuterRecorder, RunSeries
 from onboard.flight_controller import OuterLoop
 from onboard.inner_loop import InnerLoopBank, VehicleMeasurement
 from onboard.waypoint_buffer import WaypointBuffer
@@ -50,8 +51,8 @@ def make_world(mission: Mission) -> World:
 
 
 class Recorder:
-    """Time series of a run: inner-rate truth (the raw state vector, preallocated) and
-    outer-rate references; ``arrays()`` gives the named series for npz and figures."""
+    """Time series of a run: inner-rate truth (the raw state vector, preallocated) and the
+    outer-rate samples (``outer``); ``series()`` gives them as a RunSeries."""
 
     def __init__(self, world: World, max_inner_steps: int) -> None:
         self.world = world
@@ -60,14 +61,7 @@ class Recorder:
         self._tension = np.empty((n, world.config.n_uavs))
         self._t = np.empty(n)
         self._k = 0
-        self.outer_t: list = []
-        self.outer_load: list = []
-        self.outer_ref: list = []
-        self.outer_l: list = []
-        self.outer_uav_ref: list = []
-        self.outer_uav: list = []
-        self.mpc_status: list = []
-        self.mpc_solve_s: list = []
+        self.outer = OuterRecorder(world.config.n_uavs)
 
     def inner(self) -> None:
         w = self.world
@@ -76,35 +70,28 @@ class Recorder:
         self._t[self._k] = w.time_s
         self._k += 1
 
-    def arrays(self) -> dict[str, np.ndarray]:
+    def series(self) -> RunSeries:
         m = self.world.config.n_uavs
         y = self._y[: self._k]
         u = y[:, : dyn.UAV_STRIDE * m].reshape(-1, m, dyn.UAV_STRIDE)
         lo = dyn.UAV_STRIDE * m
-        return {
-            "time_s": self._t[: self._k].copy(),
-            "uav_position_ned_m": u[:, :, 0:3].copy(),
-            "uav_velocity_ned_m_s": u[:, :, 3:6].copy(),
-            "uav_quat_wxyz": u[:, :, 6:10].copy(),
-            "payload_position_ned_m": y[:, lo : lo + 3].copy(),
-            "payload_velocity_ned_m_s": y[:, lo + 3 : lo + 6].copy(),
-            "wire_tension_n": self._tension[: self._k].copy(),
-            "outer_time_s": np.array(self.outer_t),
-            "outer_payload_ne_m": np.array(self.outer_load),
-            "outer_reference_ne_m": np.array(self.outer_ref),
-            "outer_l_m": np.array(self.outer_l),
-            "outer_uav_reference_ne_m": np.array(self.outer_uav_ref),
-            "outer_uav_ne_m": np.array(self.outer_uav),
-            "mpc_status": np.array(self.mpc_status, dtype=np.int8),
-            "mpc_solve_time_s": np.array(self.mpc_solve_s),
-        }
+        return RunSeries(
+            time_s=self._t[: self._k].copy(),
+            uav_position_ned_m=u[:, :, 0:3].copy(),
+            uav_velocity_ned_m_s=u[:, :, 3:6].copy(),
+            uav_quat_wxyz=u[:, :, 6:10].copy(),
+            payload_position_ned_m=y[:, lo : lo + 3].copy(),
+            payload_velocity_ned_m_s=y[:, lo + 3 : lo + 6].copy(),
+            wire_tension_n=self._tension[: self._k].copy(),
+            **self.outer.fields(),
+        )
 
 
 @dataclass(frozen=True)
 class RunResult:
     mission: Mission
     metrics: RunMetrics
-    series: dict[str, np.ndarray]
+    series: RunSeries
     breakdown_s: dict[str, float]
     planner_held_steps: int
 
@@ -151,12 +138,7 @@ def run_mission(mission: Mission, *, progress: Callable[[str], None] | None = No
             buffers[i].put(wp_new.time_s, wp_new.uav_ne_m[i])
         ref_now = source.at(k)
         load_ne = world._y[lo : lo + 2].copy()
-        rec.outer_t.append(t)
-        rec.outer_load.append(load_ne)
-        rec.outer_ref.append(ref_now.load_ne_m)
-        rec.outer_l.append(ref_now.l_m)
-        rec.outer_uav_ref.append(ref_now.uav_ne_m)
-        rec.outer_uav.append(pos[:, :2].copy())
+        rec.outer.record(t, load_ne, ref_now, pos[:, :2])
         statuses, solves = [], []
         t0 = time.perf_counter()
         for i in range(m):
@@ -166,8 +148,7 @@ def run_mission(mission: Mission, *, progress: Callable[[str], None] | None = No
             solves.append(res.mpc.solve_time_s)
             _, v0[i], acc[i] = controllers[i].ramp
         timers["mpc"] += time.perf_counter() - t0
-        rec.mpc_status.append(statuses)
-        rec.mpc_solve_s.append(solves)
+        rec.outer.record_mpc(statuses, solves)
         if judge.over(k, t, load_ne):
             break
         for j in range(n_inner):
@@ -185,17 +166,13 @@ def run_mission(mission: Mission, *, progress: Callable[[str], None] | None = No
             d = np.linalg.norm(world._y[lo : lo + 2] - source.goal_ne_m)
             progress(f"t = {world.time_s:6.1f} s  payload {d:6.1f} m from goal  "
                      f"(wall {time.perf_counter() - wall0:5.1f} s)")
-    series = rec.arrays()
+    series = rec.series()
     soft = sum(c.mpc.soft_steps for c in controllers)
     fallback = sum(c.mpc.fallback_steps for c in controllers)
     zones = [Zone(tuple(z.centre_ne_m), z.radius_m) for z in mission.zones]
     metrics = evaluate(
-        time_s=series["time_s"], uav_pos_m=series["uav_position_ned_m"],
-        uav_quat_wxyz=series["uav_quat_wxyz"], payload_pos_m=series["payload_position_ned_m"],
-        wire_tension_n=series["wire_tension_n"], wire_length_m=mission.world.wires.length_m,
-        slack_time_s=world.state().slack_time_s,
-        outer_payload_ne_m=series["outer_payload_ne_m"],
-        outer_reference_ne_m=series["outer_reference_ne_m"], zones=zones,
+        series, wire_length_m=mission.world.wires.length_m,
+        slack_time_s=world.state().slack_time_s, zones=zones,
         uav_radius_m=mission.world.vehicle.radius_m, goal_ne_m=source.goal_ne_m,
         criteria=mission.completion, finished=judge.finished, stall_reason=judge.stall_reason,
         mpc_soft_steps=soft, mpc_fallback_steps=fallback,

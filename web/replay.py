@@ -72,18 +72,19 @@ class Recording:
         run_dir = Path(run_dir)
         series, _meta = load_series(run_dir)
         info = SceneInfo.from_mission(_load_mission(mission_file or run_dir / "mission.toml"))
+        if series.n_uavs != info.n_uavs:
+            raise ValueError(f"{run_dir}: the time series hold {series.n_uavs} UAVs, the "
+                             f"mission {info.n_uavs}")
         end_state = _end_state(run_dir / "metrics.json")
-        t = series["time_s"]
-        ot = series["outer_time_s"]
-        e = tracking_errors_m(series["outer_payload_ne_m"], series["outer_reference_ne_m"]) \
-            if len(ot) else np.zeros(0)
+        t = series.time_s
+        ot = series.outer_time_s
+        e = tracking_errors_m(series.outer_payload_ne_m, series.outer_reference_ne_m)
         status = [(float(t[0]), "flying", "")] + ([(float(t[-1]), *end_state)] if end_state
                                                   else [])
-        return cls(info, t, series["uav_position_ned_m"], series["uav_quat_wxyz"],
-                   series["payload_position_ned_m"], series["wire_tension_n"],
-                   ot, series["outer_uav_reference_ne_m"].reshape(-1, info.n_uavs, 2),
-                   series["outer_reference_ne_m"].reshape(-1, 2), series["outer_l_m"],
-                   ot, e, tuple(status))
+        return cls(info, t, series.uav_position_ned_m, series.uav_quat_wxyz,
+                   series.payload_position_ned_m, series.wire_tension_n,
+                   ot, series.outer_uav_reference_ne_m, series.outer_reference_ne_m,
+                   series.outer_l_m, ot, e, tuple(status))
 
     @classmethod
     def from_tlog(cls, tlog: Path, *, mission_file: Path | None = None) -> Recording:
@@ -127,8 +128,8 @@ class Recording:
                 parsed = parse_status(msg.text.rstrip("\x00"))
                 if parsed and (not status or status[-1][1:] != parsed):
                     status.append((now_ms * 1e-3, *parsed))
-        s = rec.arrays()
-        if len(s["time_s"]) == 0:
+        s = rec.series()
+        if s.n_samples == 0:
             raise ValueError(f"{tlog} holds no complete telemetry instant")
         keys = sorted(k for k, row in wps.items() if np.isfinite(row).all())
         wp = np.array([wps[k] for k in keys]).reshape(-1, m, 2)
@@ -136,15 +137,15 @@ class Recording:
         ref_ne = np.array([r[0] for r in refs]).reshape(-1, 2)
         ref_l = np.array([r[1] for r in refs])
         # E(i) at the outer instants the payload was seen at
-        t_ms = np.round(s["time_s"] * 1e3).astype(int)
+        t_ms = np.round(s.time_s * 1e3).astype(int)
         at = {int(k): j for j, k in enumerate(t_ms)}
         e_t, e = [], []
         for k, ne in zip(keys, ref_ne, strict=True):
             if k in at:
                 e_t.append(k * 1e-3)
-                e.append(float(np.linalg.norm(s["payload_position_ned_m"][at[k], :2] - ne)))
-        return cls(info, s["time_s"], s["uav_position_ned_m"], s["uav_quat_wxyz"],
-                   s["payload_position_ned_m"], s["wire_tension_n"],
+                e.append(float(np.linalg.norm(s.payload_position_ned_m[at[k], :2] - ne)))
+        return cls(info, s.time_s, s.uav_position_ned_m, s.uav_quat_wxyz,
+                   s.payload_position_ned_m, s.wire_tension_n,
                    np.array(keys, dtype=float) * 1e-3, wp, ref_ne, ref_l,
                    np.array(e_t), np.array(e), tuple(status))
 

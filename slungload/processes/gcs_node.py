@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from groundstation.metrics import RunMetrics, Zone, evaluate
+from groundstation.run_series import OuterRecorder, RunSeries
 from mavlink_fleet import contract, transport
 from mavlink_fleet.contract import mavlink
 from onboard.mpc_status import MpcStatus
@@ -33,7 +34,8 @@ STATE_NAMES = {mavlink.MAV_STATE_BOOT: "boot", mavlink.MAV_STATE_STANDBY: "stand
 
 
 class FleetRecorder:
-    """Inner-rate telemetry keyed by simulation time (ms), assembled into arrays at the end."""
+    """Inner-rate telemetry keyed by simulation time (ms), assembled into a RunSeries at the
+    end."""
 
     def __init__(self, m: int) -> None:
         self.m = m
@@ -60,21 +62,23 @@ class FleetRecorder:
     def wire_tension(self, i: int, t_ms: int, value: float) -> None:
         self._row(self.tension, t_ms, (self.m,))[i] = value
 
-    def arrays(self, t0_s: float = 0.0) -> dict[str, np.ndarray]:
-        """Series from mission time 0 (simulation time t0_s) on, times relative to it."""
+    def series(self, t0_s: float = 0.0, outer: OuterRecorder | None = None) -> RunSeries:
+        """The RunSeries from mission time 0 (simulation time t0_s) on, times relative to it,
+        with the outer instants of ``outer`` (none without it)."""
         t0 = int(round(t0_s * 1e3))
         # the instants at which everything arrived (UDP on loopback loses nothing in practice)
         times = sorted(t for t in self.load if t >= t0 and t in self.pos and t in self.quat
                        and t in self.tension and not np.isnan(self.pos[t]).any()
                        and not np.isnan(self.quat[t]).any())
-        return {
-            "time_s": (np.array(times) - t0) * 1e-3,
-            "uav_position_ned_m": np.array([self.pos[t] for t in times]).reshape(-1, self.m, 3),
-            "uav_quat_wxyz": np.array([self.quat[t] for t in times]).reshape(-1, self.m, 4),
-            "payload_position_ned_m": np.array([self.load[t] for t in times]).reshape(-1, 3),
-            "wire_tension_n": np.nan_to_num(np.array([self.tension[t] for t in times]))
+        return RunSeries(
+            time_s=(np.array(times) - t0) * 1e-3,
+            uav_position_ned_m=np.array([self.pos[t] for t in times]).reshape(-1, self.m, 3),
+            uav_quat_wxyz=np.array([self.quat[t] for t in times]).reshape(-1, self.m, 4),
+            payload_position_ned_m=np.array([self.load[t] for t in times]).reshape(-1, 3),
+            wire_tension_n=np.nan_to_num(np.array([self.tension[t] for t in times]))
             .reshape(-1, self.m),
-        }
+            **(outer if outer is not None else OuterRecorder(self.m)).fields(),
+        )
 
 
 class GroundStation:
@@ -97,7 +101,7 @@ class GroundStation:
         self._progress: tuple[float, float] | None = None  # (mission s, wall s) of the last
         self.t0 = 0.0  # simulation time of way-point index 0
         self.rec = FleetRecorder(self.m)
-        self.outer = {"t": [], "load": [], "ref": [], "l": [], "uav_ref": [], "uav": []}
+        self.outer = OuterRecorder(self.m)
         self.mpc_soft = 0
         self.mpc_fallback = 0
         self.sim_time_s = 0.0
@@ -279,13 +283,9 @@ class GroundStation:
         k = self._next_k
         self._next_k += 1
         ref = self.source.at(k)
-        self.outer["t"].append(t - self.t0)
-        self.outer["load"].append(p[:2].copy())
-        self.outer["ref"].append(ref.load_ne_m)
-        self.outer["l"].append(ref.l_m)
-        self.outer["uav_ref"].append(ref.uav_ne_m)
-        self.outer["uav"].append(np.array([self._latest_uav.get(i, np.full(2, np.nan))
-                                           for i in range(self.m)]))
+        self.outer.record(t - self.t0, p[:2], ref,
+                          np.array([self._latest_uav.get(i, np.full(2, np.nan))
+                                    for i in range(self.m)]))
         if self.judge.over(k, k * self.mission.mpc.dt_s, p[:2]):
             self.over = True
             return
@@ -320,26 +320,12 @@ class GroundStation:
                 i, contract.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                 0, 0, 0, 0, 0, 0, 0), i)
 
-    def metrics(self) -> tuple[RunMetrics, dict[str, np.ndarray]]:
-        series = self.rec.arrays(self.t0)
-        series.update({
-            "outer_time_s": np.array(self.outer["t"]),
-            "outer_payload_ne_m": np.array(self.outer["load"]),
-            "outer_reference_ne_m": np.array(self.outer["ref"]),
-            "outer_l_m": np.array(self.outer["l"]),
-            "outer_uav_reference_ne_m": np.array(self.outer["uav_ref"]),
-            "outer_uav_ne_m": np.array(self.outer["uav"]),
-        })
-        dt = np.diff(series["time_s"], prepend=0.0)
-        slack = ((series["wire_tension_n"] <= 0.0) * dt[:, None]).sum(axis=0)
+    def metrics(self) -> tuple[RunMetrics, RunSeries]:
+        series = self.rec.series(self.t0, self.outer)
         m = self.mission
         metrics = evaluate(
-            time_s=series["time_s"], uav_pos_m=series["uav_position_ned_m"],
-            uav_quat_wxyz=series["uav_quat_wxyz"],
-            payload_pos_m=series["payload_position_ned_m"],
-            wire_tension_n=series["wire_tension_n"], wire_length_m=m.world.wires.length_m,
-            slack_time_s=slack, outer_payload_ne_m=series["outer_payload_ne_m"],
-            outer_reference_ne_m=series["outer_reference_ne_m"],
+            series, wire_length_m=m.world.wires.length_m,
+            slack_time_s=series.sampled_slack_time_s(),
             zones=[Zone(tuple(z.centre_ne_m), z.radius_m) for z in m.zones],
             uav_radius_m=m.world.vehicle.radius_m, goal_ne_m=self.source.goal_ne_m,
             criteria=m.completion, finished=self.judge.finished,

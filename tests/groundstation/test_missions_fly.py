@@ -34,7 +34,7 @@ def test_klausen_circle_completes_with_small_tracking_error(circle):
     assert m.mpc_fallback_steps == 0
     # the payload really went round: it covered the whole arc of the trajectory
     traj = circle.mission.trajectory
-    path = circle.series["payload_position_ned_m"][:, :2]
+    path = circle.series.payload_position_ned_m[:, :2]
     travelled = np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))
     assert travelled == pytest.approx(traj.arc_length_m(traj.duration_s), rel=0.05)
 
@@ -47,11 +47,11 @@ def test_paper_obstacles_without_wind_completes_safely(obstacles):
           f"{m.sim_time_s:.0f} s")
     assert m.completed, m.failure_reason
     goal = np.asarray(mission.planner.goal_ne_m)
-    assert np.linalg.norm(s["payload_position_ned_m"][-1, :2] - goal) <= 1.0
+    assert np.linalg.norm(s.payload_position_ned_m[-1, :2] - goal) <= 1.0
     # every UAV centre at least d_UAV outside every zone's true circle
     d_uav = mission.world.vehicle.radius_m
     for z in mission.zones:
-        dist = np.linalg.norm(s["uav_position_ned_m"][:, :, :2] - np.asarray(z.centre_ne_m),
+        dist = np.linalg.norm(s.uav_position_ned_m[:, :, :2] - np.asarray(z.centre_ne_m),
                               axis=-1)
         assert dist.min() >= z.radius_m + d_uav
     assert m.min_uav_separation_m >= 2 * d_uav

@@ -12,6 +12,7 @@ import pytest
 
 from common.frames import quat_from_euler
 from groundstation.metrics import CompletionCriteria, Zone, evaluate
+from groundstation.run_series import RunSeries
 from slungload.mission import load_mission
 from slungload.mission_end import MissionJudge
 
@@ -23,7 +24,7 @@ ALT_M = 10.0
 
 def _hover_at_goal(n: int = 501) -> dict:
     """Four UAVs at l = 5 m around the payload, hovering over the goal, every wire taut at
-    1 N, level attitude; E = 0.01 m at every outer sample."""
+    1 N, level attitude; E = 0.01 m at every outer sample. ``evaluate``'s arguments."""
     t = np.arange(n) * 0.02
     angles = np.arange(1, 5) * np.pi / 2
     uav = np.zeros((n, 4, 3))
@@ -35,11 +36,15 @@ def _hover_at_goal(n: int = 501) -> dict:
     load[:, 2] = -ALT_M + np.sqrt(WIRE_M**2 - L_M**2)
     k = 21
     ref = np.tile(GOAL, (k, 1))
+    series = RunSeries(
+        time_s=t, uav_position_ned_m=uav, uav_quat_wxyz=np.tile([1.0, 0, 0, 0], (n, 4, 1)),
+        payload_position_ned_m=load, wire_tension_n=np.ones((n, 4)),
+        outer_time_s=np.arange(k) * 0.5, outer_payload_ne_m=ref + [0.01, 0.0],
+        outer_reference_ne_m=ref, outer_l_m=np.full(k, L_M),
+        outer_uav_reference_ne_m=uav[::25, :, :2].copy(), outer_uav_ne_m=uav[::25, :, :2].copy())
     return {
-        "time_s": t, "uav_pos_m": uav, "uav_quat_wxyz": np.tile([1.0, 0, 0, 0], (n, 4, 1)),
-        "payload_pos_m": load, "wire_tension_n": np.ones((n, 4)), "wire_length_m": WIRE_M,
-        "slack_time_s": np.zeros(4), "outer_payload_ne_m": ref + [0.01, 0.0],
-        "outer_reference_ne_m": ref, "zones": [Zone((40.0, 45.5), 5.0)], "uav_radius_m": 0.3,
+        "series": series, "wire_length_m": WIRE_M, "slack_time_s": np.zeros(4),
+        "zones": [Zone((40.0, 45.5), 5.0)], "uav_radius_m": 0.3,
         "goal_ne_m": GOAL, "criteria": CompletionCriteria(), "finished": True,
         "stall_reason": None, "mpc_soft_steps": 0, "mpc_fallback_steps": 0, "wall_time_s": 1.0}
 
@@ -54,18 +59,19 @@ def test_a_clean_hover_at_the_goal_completes():
 
 def _broken(kind: str) -> dict:
     s = _hover_at_goal()
+    series = s["series"]  # frozen, but its arrays are the test's to break
     if kind == "tilt":  # UAV 2 rolls 35 deg for one sample
-        s["uav_quat_wxyz"][250, 1] = quat_from_euler(np.radians(35.0), 0.0, 0.0)
+        series.uav_quat_wxyz[250, 1] = quat_from_euler(np.radians(35.0), 0.0, 0.0)
     elif kind == "separation":  # UAV 2 comes within 0.5 m of UAV 1 for one sample
-        s["uav_pos_m"][250, 1] = s["uav_pos_m"][250, 0] + [0.5, 0.0, 0.0]
+        series.uav_position_ned_m[250, 1] = series.uav_position_ned_m[250, 0] + [0.5, 0.0, 0.0]
     elif kind == "zone":  # UAV 3 inside zone 1 at t = 2 s
-        s["uav_pos_m"][100, 2, :2] = (40.0, 45.5)
+        series.uav_position_ned_m[100, 2, :2] = (40.0, 45.5)
     elif kind == "tension":
-        s["wire_tension_n"][300, 3] = 31.0
+        series.wire_tension_n[300, 3] = 31.0
     elif kind == "time limit":
         s["finished"] = False
     elif kind == "goal":  # the run ends with the payload 2 m short
-        s["payload_pos_m"][-1, :2] = GOAL - [2.0, 0.0]
+        series.payload_position_ned_m[-1, :2] = GOAL - [2.0, 0.0]
     elif kind == "stall":
         s["finished"] = False
         s["stall_reason"] = "planner stalled in a local minimum at t=40.0 s, 11.8 m from the goal"
@@ -89,7 +95,7 @@ def test_each_broken_criterion_fails_the_run_naming_it(kind, reason):
 
 def test_slack_is_reported_not_a_failure():
     s = _hover_at_goal()
-    s["wire_tension_n"][100:150, 2] = 0.0  # wire 3 slack for 1 s
+    s["series"].wire_tension_n[100:150, 2] = 0.0  # wire 3 slack for 1 s
     s["slack_time_s"] = np.array([0.0, 0.0, 1.0, 0.0])
     m = evaluate(**s)
     assert m.completed and m.slack_time_s == [0.0, 0.0, 1.0, 0.0]

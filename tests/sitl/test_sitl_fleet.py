@@ -53,11 +53,12 @@ def test_lockstep_sitl_matches_the_in_process_run(tmp_path: Path):
     # the same flight at every outer instant: the references exactly (the same planner on the
     # same samples), the payload and every UAV to 1 mm (the state travels as float32 ODOMETRY)
     got = np.load(out / "timeseries.npz")
+    in_process = run.series.to_arrays()
     for key, atol in (("outer_time_s", 1e-9), ("outer_reference_ne_m", 1e-9),
                       ("outer_uav_reference_ne_m", 1e-9), ("outer_l_m", 1e-9),
                       ("outer_payload_ne_m", 1e-3), ("outer_uav_ne_m", 1e-3)):
-        assert got[key].shape == run.series[key].shape, key
-        worst = float(np.max(np.abs(got[key] - run.series[key])))
+        assert got[key].shape == in_process[key].shape, key
+        worst = float(np.max(np.abs(got[key] - in_process[key])))
         print(f"  {key}: worst difference {worst:.2e}")
         assert worst <= atol, (key, worst)
     # and every metric but the wall time

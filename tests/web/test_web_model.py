@@ -48,7 +48,7 @@ def streamed():
     tx = mavlink.MAVLink(None)
     rx = mavlink.MAVLink(None)
     m, n = info.n_uavs, info.horizon_n
-    refs = s["outer_uav_reference_ne_m"]
+    refs = s.outer_uav_reference_ne_m
 
     def send(msg, sysid, comp):
         tx.srcSystem, tx.srcComponent = sysid, comp
@@ -66,14 +66,14 @@ def streamed():
     send(tx.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: flying"), 255, 190)
     dt_ms = round(info.dt_s * 1e3)
     sent_k = []
-    for j, t in enumerate(s["time_s"]):
+    for j, t in enumerate(s.time_s):
         for i in range(m):
-            send(contract.local_position(tx, t, s["uav_position_ned_m"][j, i], np.zeros(3)),
+            send(contract.local_position(tx, t, s.uav_position_ned_m[j, i], np.zeros(3)),
                  i + 1, 1)
-            send(contract.attitude_quaternion(tx, t, s["uav_quat_wxyz"][j, i], np.zeros(3)), i + 1, 1)
-        send(contract.local_position(tx, t, s["payload_position_ned_m"][j], np.zeros(3)), 100, 1)
+            send(contract.attitude_quaternion(tx, t, s.uav_quat_wxyz[j, i], np.zeros(3)), i + 1, 1)
+        send(contract.local_position(tx, t, s.payload_position_ned_m[j], np.zeros(3)), 100, 1)
         for i in range(m):
-            send(contract.named_float(tx, t, f"tens{i + 1}", s["wire_tension_n"][j, i]), 100, 1)
+            send(contract.named_float(tx, t, f"tens{i + 1}", s.wire_tension_n[j, i]), 100, 1)
         t_ms = contract.msec(t)
         if t_ms % dt_ms == 0 and t_ms // dt_ms + n - 1 < len(refs):
             send_waypoint(t_ms // dt_ms + n - 1)
@@ -90,9 +90,9 @@ def test_live_numbers_are_the_run_metrics(streamed):
     assert frame.e_max_m == pytest.approx(metrics.e_max_m, rel=1e-4)
     assert frame.min_zone_clearance_m == pytest.approx(metrics.min_zone_clearance_m, abs=1e-4)
     assert frame.min_uav_separation_m == pytest.approx(metrics.min_uav_separation_m, abs=1e-4)
-    assert len(frame.history.e_m) == len(result.series["outer_time_s"])
+    assert len(frame.history.e_m) == len(result.series.outer_time_s)
     assert frame.mission_state == "completed"
-    assert frame.time_s == pytest.approx(result.series["time_s"][-1], abs=1e-3)
+    assert frame.time_s == pytest.approx(result.series.time_s[-1], abs=1e-3)
 
 
 def test_speed_is_measured_from_sim_and_wall_time(streamed):
@@ -102,15 +102,15 @@ def test_speed_is_measured_from_sim_and_wall_time(streamed):
 
 def test_waypoint_buffer_is_the_last_n_received(streamed):
     frame, result, info, sent_k = streamed
-    refs = result.series["outer_uav_reference_ne_m"]
+    refs = result.series.outer_uav_reference_ne_m
     last = sent_k[-info.horizon_n:]
     assert np.allclose(frame.waypoints_ne_m, refs[last].transpose(1, 0, 2), atol=1e-4)
 
 
 def test_reference_path_is_the_planner_reference(streamed):
     frame, result, info, _ = streamed
-    ref = result.series["outer_reference_ne_m"]
-    l_m = result.series["outer_l_m"]
+    ref = result.series.outer_reference_ne_m
+    l_m = result.series.outer_l_m
     assert np.allclose(frame.reference_ned_m[:, :2], ref, atol=1e-4)
     hang = np.sqrt(info.wire_length_m ** 2 - l_m ** 2)
     assert np.allclose(frame.reference_ned_m[:, 2], -info.altitude_m + hang, atol=1e-3)

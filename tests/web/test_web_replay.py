@@ -23,6 +23,7 @@ from browser_helpers import (
 )
 
 from common.frames import ned_to_enu
+from groundstation.run_series import RunSeries
 from slungload.run_folder import load_series
 from web.replay import Recording
 
@@ -42,20 +43,20 @@ def replay_page(browser, flight):
         web.stop()
 
 
-def _index_at(series: dict, t_s: float) -> int:
+def _index_at(series: RunSeries, t_s: float) -> int:
     """The recorded instant a time picked on the slider names (to the millisecond)."""
-    return int(np.searchsorted(series["time_s"], t_s + 1e-6, side="right") - 1)
+    return int(np.searchsorted(series.time_s, t_s + 1e-6, side="right") - 1)
 
 
-def _payload_at(series: dict, t_s: float) -> np.ndarray:
-    return ned_to_enu(series["payload_position_ned_m"][_index_at(series, t_s)])
+def _payload_at(series: RunSeries, t_s: float) -> np.ndarray:
+    return ned_to_enu(series.payload_position_ned_m[_index_at(series, t_s)])
 
 
-def _set_time(page, series: dict, fraction: float) -> float:
+def _set_time(page, series: RunSeries, fraction: float) -> float:
     """Click the time slider at ``fraction``; wait until the panel shows the recorded instant
     the slider's value names (shown to 0.01 s); returns the slider's value."""
     t_set = click_slider(page, "Time (s)", fraction)
-    shown = series["time_s"][_index_at(series, t_set)]
+    shown = series.time_s[_index_at(series, t_set)]
     assert abs(shown - t_set) < 0.05, (t_set, shown)  # 50 Hz telemetry: a sample every 0.02 s
     wait_for_text(page, rf"sim time {re.escape(f'{shown:.2f}')} s", PAGE_S)
     return t_set
@@ -65,13 +66,13 @@ def test_replay_opens_on_the_final_frame(flight, replay_page):
     series, _ = load_series(flight.run)
     metrics = json.loads((flight.run / "metrics.json").read_text())
     page = replay_page
-    assert sim_time_s(page) == pytest.approx(series["time_s"][-1], abs=0.01)
+    assert sim_time_s(page) == pytest.approx(series.time_s[-1], abs=0.01)
     text = page_text(page)
     assert ("mission state: completed" if metrics["completed"] else "mission state: failed") in text
     e_mean = float(re.search(r"E_mean ([0-9.]+) m", text).group(1))
     assert e_mean == pytest.approx(metrics["e_mean_m"], abs=6e-4)  # shown to 3 decimals
     pos = node_position(page, "/payload")
-    assert np.allclose(pos, _payload_at(series, series["time_s"][-1]), atol=1e-3)
+    assert np.allclose(pos, _payload_at(series, series.time_s[-1]), atol=1e-3)
 
 
 def test_time_slider_moves_the_scene(flight, replay_page):
@@ -79,7 +80,7 @@ def test_time_slider_moves_the_scene(flight, replay_page):
     page = replay_page
     before = np.array(node_position(page, "/payload"))
     t_set = _set_time(page, series, 0.3)
-    assert 0.2 * series["time_s"][-1] < t_set < 0.4 * series["time_s"][-1]
+    assert 0.2 * series.time_s[-1] < t_set < 0.4 * series.time_s[-1]
     want = _payload_at(series, t_set)
     wait_until(lambda: np.allclose(node_position(page, "/payload"), want, atol=1e-3), PAGE_S,
                lambda: f"the payload is at {node_position(page, '/payload')}, not at {want} "
@@ -90,7 +91,7 @@ def test_time_slider_moves_the_scene(flight, replay_page):
     assert "mission state: flying" in page_text(page)
     uav1 = np.array(node_position(page, "/fleet/uav1"))
     j = _index_at(series, t_set)
-    assert np.allclose(uav1, ned_to_enu(series["uav_position_ned_m"][j, 0]), atol=1e-3)
+    assert np.allclose(uav1, ned_to_enu(series.uav_position_ned_m[j, 0]), atol=1e-3)
 
 
 def test_play_advances_the_replay(flight, replay_page):
@@ -127,7 +128,7 @@ _CAMERA_VIEW = """() => {
 }"""
 
 
-def _camera_on_payload(page, series: dict, t_s: float) -> np.ndarray:
+def _camera_on_payload(page, series: RunSeries, t_s: float) -> np.ndarray:
     """The browser camera's position once it looks at the payload drawn where the recording
     has it at ``t_s``, and has stood still between two looks (the follow camera's messages
     land with the frames after the one that moved the payload)."""
