@@ -47,7 +47,9 @@ class RunSeries:
     """A run's time series: the truth (in-process) or the telemetry (ground station) at the
     inner rate, and what was planned and where the payload was at every outer instant.
 
-    The field order is the order of the arrays in timeseries.npz. The arrays are not copied.
+    The field order is the order of the arrays in timeseries.npz. The arrays are held as
+    given (not copied; float64, mpc_status int8, converted if they are not), and frozen is
+    the fields, not their contents.
     """
 
     # -- inner rate: T samples from mission time 0 -------------------------------------------
