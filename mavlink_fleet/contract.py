@@ -73,7 +73,7 @@ PORT_STANDIN_BASE = 14800  # stand-in autopilot of UAV i (inside the physics pro
 NAME_TENSION_PREFIX = "tens"  # physics (100.1): "tens<i>", wire i's tension, N
 NAME_TURBULENCE = "turb_w20"  # physics (100.1): the turbulence W20 it applies, m/s
 NAME_LATE_COMMANDS = "late_cmds"  # physics (100.1), free-running: late motor commands so far
-NAME_MPC_STATUS = "mpc_stat"  # onboard (i.191): the outer step's onboard.mpc_status code
+NAME_MPC_STATUS = "mpc_stat"  # onboard (i.191): the outer step's common.mpc_status code
 NAME_MPC_SOLVE_MS = "mpc_ms"  # onboard (i.191): the outer step's solve time, ms
 
 

@@ -72,8 +72,8 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from common.mpc_status import MpcStatus
 from onboard.mpc_params import MpcParams
-from onboard.mpc_status import MpcStatus
 from onboard.nominal_model import INPUT_DIM, STATE_DIM
 from onboard.reference_layer import ReferenceTrajectory
 from onboard.sets import TubeSets, build_tube_sets

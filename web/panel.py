@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from onboard.mpc_status import MpcStatus
+from common.mpc_status import MpcStatus
 from web.frame import Frame, SceneInfo
 from web.geometry import tension_colours, tension_scale_css, uav_colour
 

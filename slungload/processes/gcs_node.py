@@ -17,10 +17,10 @@ import time
 
 import numpy as np
 
+from common.mpc_status import MpcStatus
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from mavlink_fleet import contract, transport
 from mavlink_fleet.contract import mavlink
-from onboard.mpc_status import MpcStatus
 from slungload.event_log import EventLog, names_text
 from slungload.mission import Mission
 from slungload.mission_end import MissionJudge

@@ -8,7 +8,7 @@ from collections import Counter
 import numpy as np
 from closed_loop import fly_solo
 
-from onboard.mpc_status import MpcStatus
+from common.mpc_status import MpcStatus
 
 SIDE_M, SPEED_M_S, RAMP_S = 20.0, 2.0, 2.0
 ORIGIN = np.array([20.0, 20.0])

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from common.mpc_status import MpcStatus
 from onboard.bench_control import waypoint_buffer
 from onboard.mpc_params import MpcParams
-from onboard.mpc_status import MpcStatus
 from onboard.nominal_model import NominalModel
 from onboard.reference_layer import ReferenceLayer, feedforward
 from onboard.tube_mpc import TubeMpc

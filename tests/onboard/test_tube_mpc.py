@@ -8,9 +8,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from common.mpc_status import MpcStatus
 from onboard.bench_control import bench_mpc, waypoint_buffer
 from onboard.mpc_params import MpcParams
-from onboard.mpc_status import MpcStatus
 from onboard.nominal_model import NominalModel
 from onboard.reference_layer import ReferenceLayer, ReferenceTrajectory
 from onboard.sets import build_tube_sets
