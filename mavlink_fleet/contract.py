@@ -84,12 +84,13 @@ def tension_name(uav_id: int) -> str:
 
 def tension_wire(name: str, n_uavs: int) -> int | None:
     """The 1-based wire of a tension name ("tens3" -> 3), or None for any other name, a wire
-    out of 1..n_uavs included ("tensX", "tens0", "tens+1" are not tensions)."""
+    out of 1..n_uavs included ("tensX", "tens0", "tens+1", "tens01" are not tensions)."""
     digits = name[len(NAME_TENSION_PREFIX):]
-    if not name.startswith(NAME_TENSION_PREFIX) or not (digits.isascii() and digits.isdigit()):
+    if (not name.startswith(NAME_TENSION_PREFIX) or not (digits.isascii() and digits.isdigit())
+            or len(digits) > 9):  # a name is 10 characters at most; int() never sees a long one
         return None
     i = int(digits)
-    return i if 1 <= i <= n_uavs else None
+    return i if 1 <= i <= n_uavs and tension_name(i) == name else None
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from slungload.processes.gcs_node import GroundStation
 
 @pytest.mark.parametrize(("name", "wire"), [
     ("tens1", 1), ("tens4", 4), ("tens0", None), ("tens5", None), ("tensX", None),
-    ("tens", None), ("tens+1", None), ("tens\u0663", None), ("xtens1", None),
+    ("tens", None), ("tens+1", None), ("tens01", None), ("tens\u0663", None), ("xtens1", None),
     ("turb_w20", None)])
 def test_tension_names(name, wire):
     assert contract.tension_wire(name, 4) == wire
