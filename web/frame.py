@@ -170,11 +170,3 @@ class Frame:
     @property
     def payload_known(self) -> bool:
         return bool(np.isfinite(self.payload_position_ned_m).all())
-
-
-def parse_status(text: str) -> tuple[str, str] | None:
-    """(state, detail) of a ground-station STATUSTEXT "mission: <state>[: reason]"."""
-    if not text.startswith("mission:"):
-        return None
-    state, _, detail = text[len("mission:"):].strip().partition(":")
-    return state.strip(), detail.strip()

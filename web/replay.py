@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.metrics import Zone, min_pair_distance_m, zone_clearances_m
-from web.frame import Frame, History, SceneInfo, parse_status
+from web.frame import Frame, History, SceneInfo
 from web.state import TRAIL_PERIOD_S
 
 TIME_TOL_S = 1e-6  # instants this close are one (telemetry times are whole ms)
@@ -90,7 +90,7 @@ class Recording:
         os.environ.setdefault("MAVLINK20", "1")
         from pymavlink import mavutil
 
-        from mavlink_fleet import contract
+        from mavlink_fleet import events
         from slungload.processes.gcs_node import FleetRecorder
 
         tlog = Path(tlog)
@@ -102,31 +102,22 @@ class Recording:
         now_ms = 0
         log = mavutil.mavlink_connection(str(tlog))
         while (msg := log.recv_match()) is not None:
-            kind = msg.get_type()
-            sysid = msg.get_srcSystem()
-            if kind == "LOCAL_POSITION_NED":
-                p = np.array([msg.x, msg.y, msg.z])
-                if sysid == contract.SYS_PAYLOAD:
-                    rec.payload(msg.time_boot_ms, p)
-                    now_ms = max(now_ms, msg.time_boot_ms)
-                elif 1 <= sysid <= m:
-                    rec.vehicle_position(sysid - 1, msg.time_boot_ms, p)
-            elif kind == "ATTITUDE_QUATERNION" and 1 <= sysid <= m:
-                rec.vehicle_attitude(sysid - 1, msg.time_boot_ms,
-                                     np.array([msg.q1, msg.q2, msg.q3, msg.q4]))
-            elif kind == "NAMED_VALUE_FLOAT" and sysid == contract.SYS_PAYLOAD:
-                name = msg.name.rstrip("\x00")
-                wire_i = contract.tension_wire(name, m)
-                if wire_i is not None:
-                    rec.wire_tension(wire_i - 1, msg.time_boot_ms, msg.value)
-            elif (kind == "SET_POSITION_TARGET_LOCAL_NED" and sysid == contract.SYS_GCS
-                  and msg.type_mask == contract.WAYPOINT_TYPE_MASK and 1 <= msg.target_system <= m):
-                row = wps.setdefault(msg.time_boot_ms, np.full((m, 2), np.nan))
-                row[msg.target_system - 1] = (msg.x, msg.y)
-            elif kind == "STATUSTEXT" and sysid == contract.SYS_GCS:
-                parsed = parse_status(msg.text.rstrip("\x00"))
-                if parsed and (not status or status[-1][1:] != parsed):
-                    status.append((now_ms * 1e-3, *parsed))
+            match events.decode(msg, m):
+                case events.PayloadPosition(time_ms=t_ms, position_ned_m=p):
+                    rec.payload(t_ms, np.array(p))
+                    now_ms = max(now_ms, t_ms)
+                case events.VehiclePosition(uav=i, time_ms=t_ms, position_ned_m=p):
+                    rec.vehicle_position(i - 1, t_ms, np.array(p))
+                case events.VehicleAttitude(uav=i, time_ms=t_ms, quat_wxyz=q):
+                    rec.vehicle_attitude(i - 1, t_ms, np.array(q))
+                case events.WireTension(wire=i, time_ms=t_ms, tension_n=value):
+                    rec.wire_tension(i - 1, t_ms, value)
+                case events.WaypointSent(uav=i, target_time_ms=t_ms, ne_m=ne):
+                    row = wps.setdefault(t_ms, np.full((m, 2), np.nan))
+                    row[i - 1] = ne
+                case events.MissionStatus(state=state, detail=detail):
+                    if not status or status[-1][1:] != (state, detail):
+                        status.append((now_ms * 1e-3, state, detail))
         s = rec.arrays()
         if len(s["time_s"]) == 0:
             raise ValueError(f"{tlog} holds no complete telemetry instant")

@@ -1,17 +1,18 @@
 """The live model: MAVLink messages in (``feed``), Frames out (``snapshot``). No sockets.
 
 ``feed`` runs on the listener thread at the telemetry rate, ``snapshot`` on the render thread
-at the frame rate; one lock guards both. What is read from which message (mavlink_fleet.contract):
+at the frame rate; one lock guards both. What is read from which message (each decoded into
+its event by mavlink_fleet.events, which drops anything else):
 
-    i.1    LOCAL_POSITION_NED, ATTITUDE_QUATERNION   UAV i position, attitude
-    100.1  LOCAL_POSITION_NED                        payload; closes one telemetry instant
-    100.1  NAMED_VALUE_FLOAT tens<i>, turb_w20       wire tensions, turbulence W20
-           (free-running: late_cmds)             late motor commands so far
-    100.1  PARAM_VALUE TURB_W20, COMMAND_ACK         answers to the view's controls
-    i.191  NAMED_VALUE_FLOAT mpc_stat                MPC status of UAV i
-    i.191  DEBUG_FLOAT_ARRAY mpc_nom                 MPC nominal prediction of UAV i
-    255    SET_POSITION_TARGET_LOCAL_NED (way-point) UAV way-points by target time
-    255    STATUSTEXT "mission: <state>[: reason]"   mission state
+    i.1      LOCAL_POSITION_NED, ATTITUDE_QUATERNION     UAV i position, attitude
+    100.1    LOCAL_POSITION_NED                          payload; closes one telemetry instant
+    100.1    NAMED_VALUE_FLOAT tens<i>, turb_w20         wire tensions, turbulence W20
+             (free-running: late_cmds)                   late motor commands so far
+    100.1    PARAM_VALUE TURB_W20, COMMAND_ACK           answers to the view's controls
+    i.191    NAMED_VALUE_FLOAT mpc_stat                  MPC status of UAV i
+    i.191    DEBUG_FLOAT_ARRAY mpc_nom                   MPC nominal prediction of UAV i
+    255.190  SET_POSITION_TARGET_LOCAL_NED (way-point)   UAV way-points by target time
+    255.190  STATUSTEXT "mission: <state>[: reason]"     mission state
 
 The payload reference for a target time is recovered from the M UAV way-points of that time by
 inverting (9) (``SceneInfo.payload_reference``); E(i) of (27) is the payload's planar distance
@@ -21,7 +22,6 @@ as the run metrics (groundstation.metrics).
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections import deque
@@ -29,17 +29,13 @@ from collections import deque
 import numpy as np
 
 from groundstation.metrics import Zone, min_pair_distance_m, zone_clearances_m
-from mavlink_fleet import contract
+from mavlink_fleet import contract, events
 from mavlink_fleet.contract import mavlink
-from web.frame import Frame, History, SceneInfo, parse_status
+from web.frame import Frame, History, SceneInfo
 
 TRAIL_PERIOD_S = 0.1  # the trail and the charts keep one sample per this much sim time
 TRAIL_MAX = 6000
 SLOW_REBUILD_S = 0.25  # the paths, buffers and chart series are rebuilt at most this often
-
-
-def _name(field) -> str:
-    return field.rstrip("\x00") if isinstance(field, str) else field.decode().rstrip("\x00")
 
 
 class LiveState:
@@ -83,52 +79,37 @@ class LiveState:
     # -- in ---------------------------------------------------------------------------------
     def feed(self, msg) -> None:
         """Take one MAVLink message (any message: what the view does not use is ignored)."""
-        kind = msg.get_type()
-        sysid, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        m = self.info.n_uavs
+        event = events.decode(msg, self.info.n_uavs)
         with self._lock:
             self.messages += 1
-            if kind == "LOCAL_POSITION_NED":
-                p = np.array([msg.x, msg.y, msg.z], dtype=float)
-                if sysid == contract.SYS_PAYLOAD:
-                    self._on_payload(msg.time_boot_ms, p)
-                elif 1 <= sysid <= m:
-                    self._uav_pos[sysid - 1] = p
-            elif kind == "ATTITUDE_QUATERNION" and 1 <= sysid <= m:
-                self._uav_quat[sysid - 1] = (msg.q1, msg.q2, msg.q3, msg.q4)
-            elif kind == "NAMED_VALUE_FLOAT":
-                self._on_named(sysid, comp, _name(msg.name), float(msg.value))
-            elif (kind == "DEBUG_FLOAT_ARRAY" and comp == contract.COMP_ONBOARD and 1 <= sysid <= m
-                  and _name(msg.name) == contract.MPC_PREDICTION):
-                self._pred[sysid - 1] = contract.parse_mpc_prediction(msg)
-                self._version += 1
-            elif kind == "SET_POSITION_TARGET_LOCAL_NED" and sysid == contract.SYS_GCS:
-                if msg.type_mask == contract.WAYPOINT_TYPE_MASK and 1 <= msg.target_system <= m:
-                    self._on_waypoint(msg.target_system - 1, msg.time_boot_ms,
-                                      np.array([msg.x, msg.y]))
-            elif kind == "STATUSTEXT" and sysid == contract.SYS_GCS:
-                parsed = parse_status(_name(msg.text))
-                if parsed is not None:
-                    self._state, self._detail = parsed
-            elif kind == "PARAM_VALUE" and sysid == contract.SYS_PAYLOAD:
-                if _name(msg.param_id) == contract.PARAM_TURBULENCE:
-                    self._w20 = float(msg.param_value)
+            match event:
+                case events.PayloadPosition(time_ms=t_ms, position_ned_m=p):
+                    self._on_payload(t_ms, np.array(p, dtype=float))
+                case events.VehiclePosition(uav=i, position_ned_m=p):
+                    self._uav_pos[i - 1] = p
+                case events.VehicleAttitude(uav=i, quat_wxyz=q):
+                    self._uav_quat[i - 1] = q
+                case events.WireTension(wire=i, tension_n=value):
+                    self._tension[i - 1] = value
+                case events.Turbulence(w20_m_s=w20):
+                    self._w20 = w20
+                case events.LateCommands(count=count):
+                    self._late = count
+                case events.MpcStatusReport(uav=i, status=status):
+                    self._mpc[i - 1] = float(status)
+                case events.MpcPrediction(uav=i, nominal_ne_m=pts):
+                    self._pred[i - 1] = np.array(pts, dtype=float).reshape(-1, 2)
+                    self._version += 1
+                case events.WaypointSent(uav=i, target_time_ms=t_ms, ne_m=ne):
+                    self._on_waypoint(i - 1, t_ms, np.array(ne))
+                case events.MissionStatus(state=state, detail=detail):
+                    self._state, self._detail = state, detail
+                case events.ParamValue(param_id=contract.PARAM_TURBULENCE, value=w20):
+                    self._w20 = w20
                     self._control = f"physics: turbulence W20 = {self._w20:g} m/s"
-            elif kind == "COMMAND_ACK" and sysid == contract.SYS_PAYLOAD:
-                self._control = _ack_text(msg.command, msg.result)
-
-    def _on_named(self, sysid: int, comp: int, name: str, value: float) -> None:
-        m = self.info.n_uavs
-        if sysid == contract.SYS_PAYLOAD:
-            wire_i = contract.tension_wire(name, m)
-            if wire_i is not None:
-                self._tension[wire_i - 1] = value
-            elif name == contract.NAME_TURBULENCE:
-                self._w20 = value
-            elif name == contract.NAME_LATE_COMMANDS and math.isfinite(value) and value >= 0:
-                self._late = int(value)
-        elif comp == contract.COMP_ONBOARD and 1 <= sysid <= m and name == contract.NAME_MPC_STATUS:
-            self._mpc[sysid - 1] = value
+                case events.CommandAck(system=contract.SYS_PAYLOAD, command=command,
+                                       result=result):
+                    self._control = _ack_text(command, result)
 
     def _on_waypoint(self, i: int, t_ms: int, ne: np.ndarray) -> None:
         row = self._wp.get(t_ms)

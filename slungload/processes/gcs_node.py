@@ -19,7 +19,7 @@ import numpy as np
 
 from common.mpc_status import MpcStatus
 from groundstation.metrics import RunMetrics, Zone, evaluate
-from mavlink_fleet import contract, transport
+from mavlink_fleet import contract, events, transport
 from mavlink_fleet.contract import mavlink
 from slungload.event_log import EventLog, names_text
 from slungload.mission import Mission
@@ -117,44 +117,34 @@ class GroundStation:
         self.link.send(msg, self.onboard[i])
 
     def _dispatch(self, msg) -> None:
-        kind = msg.get_type()
-        sysid, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if kind == "HEARTBEAT":
-            ready = msg.system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE)
-            if comp == contract.COMP_ONBOARD and 1 <= sysid <= self.m:
-                self.onboard.setdefault(sysid, self._last_addr)
-                self._process_state(f"onboard {sysid}", msg.system_status)
-                if ready:
-                    self.ready.add(sysid)
-            elif comp == contract.COMP_AUTOPILOT and sysid == contract.SYS_PAYLOAD:
-                self._process_state(PHYSICS, msg.system_status)
-                self.physics_ready = self.physics_ready or ready
-            elif comp == contract.COMP_AUTOPILOT and 1 <= sysid <= self.m:
-                self.vehicles.add(sysid)
-            return
-        if kind == "COMMAND_ACK" and comp == contract.COMP_ONBOARD:
-            if (msg.command == mavlink.MAV_CMD_MISSION_START
-                    and msg.result == mavlink.MAV_RESULT_ACCEPTED):
-                self.started.add(sysid)
-            return
-        if kind == "LOCAL_POSITION_NED":
-            p = np.array([msg.x, msg.y, msg.z])
-            if sysid == contract.SYS_PAYLOAD:
-                self.rec.payload(msg.time_boot_ms, p)
-                self._on_payload(msg.time_boot_ms * 1e-3, p)
-            elif 1 <= sysid <= self.m:
-                self.rec.vehicle_position(sysid - 1, msg.time_boot_ms, p)
-                self._latest_uav[sysid - 1] = p[:2]
-        elif kind == "ATTITUDE_QUATERNION" and 1 <= sysid <= self.m:
-            self.rec.vehicle_attitude(sysid - 1, msg.time_boot_ms,
-                                      np.array([msg.q1, msg.q2, msg.q3, msg.q4]))
-        elif kind == "NAMED_VALUE_FLOAT":
-            name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode()
-            wire_i = contract.tension_wire(name, self.m)
-            if sysid == contract.SYS_PAYLOAD and wire_i is not None:
-                self.rec.wire_tension(wire_i - 1, msg.time_boot_ms, msg.value)
-            elif comp == contract.COMP_ONBOARD and name == contract.NAME_MPC_STATUS:
-                status = MpcStatus.from_code(msg.value)
+        match events.decode(msg, self.m):
+            case events.Heartbeat(component=contract.COMP_ONBOARD) as beat:
+                self.onboard.setdefault(beat.system, self._last_addr)
+                self._process_state(f"onboard {beat.system}", beat.system_status)
+                if beat.ready:
+                    self.ready.add(beat.system)
+            case events.Heartbeat(system=contract.SYS_PAYLOAD) as beat:
+                self._process_state(PHYSICS, beat.system_status)
+                self.physics_ready = self.physics_ready or beat.ready
+            case events.Heartbeat() as beat:  # a UAV's autopilot (i.1)
+                self.vehicles.add(beat.system)
+            case events.CommandAck(component=contract.COMP_ONBOARD) as ack:
+                if (ack.command == mavlink.MAV_CMD_MISSION_START
+                        and ack.result == mavlink.MAV_RESULT_ACCEPTED):
+                    self.started.add(ack.system)
+            case events.PayloadPosition(time_ms=t_ms, position_ned_m=p):
+                p = np.array(p)
+                self.rec.payload(t_ms, p)
+                self._on_payload(t_ms * 1e-3, p)
+            case events.VehiclePosition(uav=i, time_ms=t_ms, position_ned_m=p):
+                p = np.array(p)
+                self.rec.vehicle_position(i - 1, t_ms, p)
+                self._latest_uav[i - 1] = p[:2]
+            case events.VehicleAttitude(uav=i, time_ms=t_ms, quat_wxyz=q):
+                self.rec.vehicle_attitude(i - 1, t_ms, np.array(q))
+            case events.WireTension(wire=i, time_ms=t_ms, tension_n=value):
+                self.rec.wire_tension(i - 1, t_ms, value)
+            case events.MpcStatusReport(status=status):
                 self.mpc_soft += int(status is MpcStatus.SOFT)
                 self.mpc_fallback += int(status is MpcStatus.FALLBACK)
 

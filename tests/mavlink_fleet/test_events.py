@@ -18,8 +18,12 @@ from hypothesis import strategies as st
 os.environ.setdefault("MAVLINK20", "1")
 
 from common.mpc_status import MpcStatus  # noqa: E402
-from mavlink_fleet import codec, contract, events  # noqa: E402
+from mavlink_fleet import codec, contract, events, transport  # noqa: E402
 from mavlink_fleet.contract import mavlink  # noqa: E402
+from slungload.mission import load_mission  # noqa: E402
+from slungload.processes.gcs_node import GroundStation  # noqa: E402
+from web.frame import SceneInfo  # noqa: E402
+from web.state import LiveState  # noqa: E402
 
 M = 4
 ONBOARD, AUTOPILOT = contract.COMP_ONBOARD, contract.COMP_AUTOPILOT
@@ -382,3 +386,66 @@ def test_no_field_value_raises(message, source, data):
     msg._header = mavlink.MAVLink_header(msg.id, srcSystem=source[0], srcComponent=source[1])
     ev = events.decode(msg, M)
     assert ev is None or _finite_throughout(ev), ev
+
+
+# -- the consumers carry on ------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def mission():
+    return load_mission("paper-obstacles")
+
+
+@pytest.fixture(scope="module")
+def gcs_link():
+    link = transport.Link(0, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS)
+    yield link
+    link.close()
+
+
+def _ground_station(mission, link) -> GroundStation:
+    gs = GroundStation(mission, link)
+    gs._last_addr = ("127.0.0.1", 9)  # as _pump sets it before each message
+    return gs
+
+
+def _raw_named(name, value, system=100, component=1, t_ms=700):
+    msg = ENC.named_value_float_encode(0, b"x", 0.0)
+    msg.name, msg.value, msg.time_boot_ms = name, value, t_ms
+    msg._header = mavlink.MAVLink_header(msg.id, srcSystem=system, srcComponent=component)
+    return msg
+
+
+def test_the_ground_station_carries_on_after_bad_tensions(mission, gcs_link):
+    gs = _ground_station(mission, gcs_link)
+    for name, value in (("tensX", 1.0), ("tens0", 1.0), ("tens99", 1.0), ("tens3", math.nan)):
+        for msg in _received(contract.named_float(ENC, 0.7, name, value), *PHYSICS):
+            gs._dispatch(msg)
+    # a bytes name that is not UTF-8 (a bytes name's decode() raised here), a str one with a NUL
+    gs._dispatch(_raw_named(b"tens\xff", 5.0))
+    gs._dispatch(_raw_named("tens2\x00", 3.5))
+    row = gs.rec.tension[700]
+    assert row[1] == 3.5 and np.isnan(row[[0, 2, 3]]).all()
+
+
+def test_the_ground_station_counts_only_its_fleets_acks(mission, gcs_link):
+    gs = _ground_station(mission, gcs_link)
+    ack = ENC.command_ack_encode(mavlink.MAV_CMD_MISSION_START, mavlink.MAV_RESULT_ACCEPTED,
+                                 0, 0, contract.SYS_GCS, contract.COMP_GCS)
+    for system in (gs.m + 1, 0, 200):
+        for msg in _received(ack, system, ONBOARD):
+            gs._dispatch(msg)
+    assert gs.started == set()  # a stranger's ack must not make the fleet look started
+    for msg in _received(ack, 2, ONBOARD):
+        gs._dispatch(msg)
+    assert gs.started == {2}
+
+
+@settings(max_examples=300, deadline=None)
+@given(batch=st.lists(st.tuples(messages, sources), max_size=20))
+def test_the_consumers_take_any_message(mission, gcs_link, batch):
+    gs = _ground_station(mission, gcs_link)
+    view = LiveState(SceneInfo.from_mission(mission))
+    for message, source in batch:
+        for msg in _received(_encode(*message), *source):
+            gs._dispatch(msg)
+            view.feed(msg)
+    view.snapshot()
