@@ -42,5 +42,6 @@ def test_every_package_has_a_row_and_every_module_is_named():
         modules = _modules(package)
         missing = modules - table[package]
         assert not missing, f"README layout: {package}/ does not name {sorted(missing)}"
-        stale = {n for n in table[package] if n not in modules}
+        # lower-case names are modules; `Link`, `World` are classes named in passing
+        stale = {n for n in table[package] if n.islower() and n not in modules}
         assert not stale, f"README layout: {package}/ names {sorted(stale)}, not in the tree"

@@ -19,6 +19,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from sitl_helpers import free_offset  # noqa: E402  (tests/sitl, on the test path)
+from waiting import wait_until  # noqa: E402
 
 from slungload.cli import outcome_lines  # noqa: E402
 from slungload.event_log import EventLog, EventTail, names_text  # noqa: E402
@@ -82,8 +83,10 @@ def _first_packet_time_us(tlog: Path, match) -> float | None:
 
 @pytest.mark.slow
 def test_no_waypoint_before_every_onboard_is_ready(tmp_path: Path):
-    """Onboard 3 says ready 5 s after the others: it is heard booting, the ground station
-    waits for it, and no way-point (nor ARM) goes to any UAV before it is ready."""
+    """Onboard 3 is started once the ground station waits for it alone (the physics and the
+    other onboards ready: a condition, not a guess at compile times on a busy host) and says
+    ready 3 s after it boots: it is heard booting, the ground station waits for it, and no
+    way-point (nor ARM) goes to any UAV before it is ready."""
     mission = "paper-obstacles"
     off = ["--port-offset", str(free_offset())]
     logs = tmp_path / "logs"
@@ -99,10 +102,18 @@ def test_no_waypoint_before_every_onboard_is_ready(tmp_path: Path):
     try:
         gcs = start("gcs", ["gcs", "--mission", mission, "--out", str(tmp_path), *off])
         start("physics", ["physics", "--mission", mission, "--lockstep", *off])
-        for i in range(1, 5):
-            extra = ["--delay-ready-s", "5"] if i == 3 else []
-            start(f"onboard_{i}", ["onboard", "--id", str(i), "--mission", mission, *off,
-                                   *extra])
+        for i in (1, 2, 4):
+            start(f"onboard_{i}", ["onboard", "--id", str(i), "--mission", mission, *off])
+
+        def waiting_for_3_alone() -> bool:
+            path = tmp_path / "events.jsonl"
+            lines = path.read_text().splitlines() if path.is_file() else []
+            return any(json.loads(ln).get("for") == ["onboard 3"] for ln in lines if ln)
+
+        wait_until(waiting_for_3_alone, 600, lambda: "the ground station never waited for "
+                   "onboard 3 alone: " + (logs / "gcs.log").read_text()[-2000:])
+        start("onboard_3", ["onboard", "--id", "3", "--mission", mission, *off,
+                            "--delay-ready-s", "3"])
         assert gcs.wait(timeout=900) == 0, (logs / "gcs.log").read_text()[-3000:]
     finally:
         for p, f in procs:
