@@ -8,6 +8,7 @@ import re
 
 import numpy as np
 import pytest
+from web_flight import CANVAS_MIN_COLOURED, CANVAS_MIN_STD
 
 pytestmark = pytest.mark.slow  # a SITL flight watched in the browser
 
@@ -29,10 +30,8 @@ def test_simulation_time_advances_in_the_panel(flight):
 
 
 def test_canvas_shows_the_scene(flight):
-    # measured on this page layout: an empty viser canvas gives std ~ 6 and no saturated
-    # pixels; the flight (grid, paths, UAVs, wires, way-points) std ~ 14, ~0.4 % saturated
-    stats = flight.canvas
-    assert stats["std"] > 9.0 and stats["coloured_px"] > 0.001, stats
+    stats = flight.canvas  # web_flight: what an empty canvas and a flight's scene measure
+    assert (stats["std"] > CANVAS_MIN_STD and stats["coloured_px"] > CANVAS_MIN_COLOURED), stats
     assert (flight.run / "web_view.png").stat().st_size > 20_000
 
 

@@ -71,6 +71,29 @@ def _canvas_stats(png: bytes) -> dict:
             "coloured_px": float(np.mean(img.max(axis=2) - img.min(axis=2) > 60))}
 
 
+# an empty viser canvas on this page layout: std ~ 6, no saturated pixels; a flight's scene
+# (grid, paths, UAVs, wires, way-points): std ~ 14, ~0.4 % saturated
+CANVAS_MIN_STD = 9.0
+CANVAS_MIN_COLOURED = 0.001
+
+
+def _settled_canvas(page, timeout_s: float = 60.0) -> dict:
+    """The canvas's statistics once the scene is drawn: a software-rendered WebGL canvas on a
+    busy host can be a few frames behind the scene tree, so re-take the picture until it
+    shows more than an empty canvas would (CANVAS_MIN_*) or timeout_s passes;
+    the most detailed picture seen is returned either way (the test judges it)."""
+    best: dict | None = None
+    deadline = time.monotonic() + timeout_s
+    while True:
+        stats = _canvas_stats(canvas_screenshot(page))
+        if best is None or stats["std"] > best["std"]:
+            best = stats
+        shows = stats["std"] > CANVAS_MIN_STD and stats["coloured_px"] > CANVAS_MIN_COLOURED
+        if shows or time.monotonic() > deadline:
+            return best
+        time.sleep(0.5)
+
+
 def fly_and_watch(browser, run):
     """Fly MISSION with the web view open in ``browser``; return what was seen."""
     logs = run / "logs"
@@ -124,7 +147,7 @@ def fly_and_watch(browser, run):
         obs.uav_positions = [node_position(page, f"/fleet/uav{i}") for i in range(1, m + 1)]
         obs.payload_position = node_position(page, "/payload")
         obs.text = page_text(page)
-        obs.canvas = _canvas_stats(canvas_screenshot(page))
+        obs.canvas = _settled_canvas(page)
         page.screenshot(path=str(run / "web_view.png"))
 
         gcs.proc.wait(timeout=FLIGHT_S)
