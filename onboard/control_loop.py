@@ -79,6 +79,8 @@ class ControlLoop:
         self.workers = [OuterWorker(o) for o in self.outer] if background else None
         self.last_outer_k = -1
         self.timers = LoopTimers()
+        # failsafe: a UAV whose way-points stopped holds a point (its window is N copies of it)
+        self._hold_ne: list[np.ndarray | None] = [None] * n
         # the ramps gathered as arrays (one inner step must not loop over n in Python)
         self._ramp_v0 = np.zeros((n, 2))
         self._ramp_acc = np.zeros((n, 2))
@@ -91,6 +93,20 @@ class ControlLoop:
     def put_waypoint(self, i: int, time_s: float, ne_m: np.ndarray) -> bool:
         """Way-point of UAV i (0-based) for target time time_s; False if stale or duplicate."""
         return self.buffers[i].put(time_s, ne_m)
+
+    def hold_position(self, i: int, ne_m: np.ndarray | None) -> None:
+        """From the next outer step, UAV i (0-based) flies to and holds ne_m (its window is N
+        copies of it: the MPC holds it, within its tube); None: back to its way-points."""
+        self._hold_ne[i] = None if ne_m is None else np.array(ne_m, dtype=float).reshape(2)
+
+    def holding(self, i: int) -> bool:
+        return self._hold_ne[i] is not None
+
+    def _window(self, i: int, t: float) -> np.ndarray:
+        hold = self._hold_ne[i]
+        if hold is not None:
+            return np.tile(hold, (self.mpc_params.horizon, 1))
+        return self.buffers[i].window(t)
 
     def tick_of(self, time_s: float) -> int:
         """The inner step index of a time (a measurement's stamp)."""
@@ -121,7 +137,7 @@ class ControlLoop:
             t0 = time.perf_counter()
             results = tuple(self.outer[i].outer_step(t, self._measurement(i, pos, vel, quat,
                                                                           rate),
-                                                     self.buffers[i].window(t))
+                                                     self._window(i, t))
                             for i in range(self.n))
             self.timers.outer_s += time.perf_counter() - t0
             self.last_outer_k = k
@@ -137,7 +153,7 @@ class ControlLoop:
             self.last_outer_k = k
             for i, worker in enumerate(self.workers):
                 worker.submit(t, self._measurement(i, pos, vel, quat, rate),
-                              self.buffers[i].window(t))
+                              self._window(i, t))
         return ControlStep(tick, v_ref, acc, cmd, results)
 
     def hold(self, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray, rate: np.ndarray,

@@ -17,6 +17,8 @@ range, is refused with a message naming the file, the line, the field and the al
     [[zones]]                   no-fly zones: centre_ne_m, radius_m
     [trajectory]                a given payload trajectory instead of the planner
     [completion]                groundstation.metrics.CompletionCriteria
+    [failsafe]                  common.failsafe_params.FailsafeParams: peer time-outs, hold,
+                                landing, the physics' command time-out
 
 Derived, not repeated (a file may not set them): formation.n_uavs, formation.uav_radius_m and
 formation.wire_length_m come from [world], [vehicle] and [wires]; planner.dt_s and
@@ -40,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from common.airframe import VehicleParams
+from common.failsafe_params import FailsafeParams
 from common.toml_io import toml_value
 from common.validation import check_positive, check_range, check_vector
 from groundstation.formation import FormationParams
@@ -91,6 +94,7 @@ class Mission:
     mpc: MpcParams
     inner: InnerLoopParams
     completion: CompletionCriteria
+    failsafe: FailsafeParams = field(default_factory=FailsafeParams)
     zones: tuple[NoFlyZone, ...] = ()
     planner: PlannerParams | None = None
     trajectory: CircleTrajectory | None = None
@@ -209,7 +213,7 @@ class _Context:
 
 
 SECTIONS = ("world", "vehicle", "payload", "wires", "atmosphere", "flight", "formation", "mpc",
-            "inner", "planner", "zones", "trajectory", "completion")
+            "inner", "planner", "zones", "trajectory", "completion", "failsafe")
 
 
 def tube_geometry(mpc: MpcParams) -> tuple[float, np.ndarray, np.ndarray]:
@@ -266,6 +270,7 @@ def parse_mission(text: str, path: str = "<mission>") -> Mission:
     inner_table.setdefault("payload_share_kg", payload.mass_kg / world.n_uavs)
     inner = _build(InnerLoopParams, inner_table, "mission.inner", ctx)
     completion = _build(CompletionCriteria, table("completion"), "mission.completion", ctx)
+    failsafe = _build(FailsafeParams, table("failsafe"), "mission.failsafe", ctx)
 
     form_table = dict(table("formation"))
     fixed_form = {"n_uavs": world.n_uavs, "uav_radius_m": vehicle.radius_m,
@@ -304,7 +309,7 @@ def parse_mission(text: str, path: str = "<mission>") -> Mission:
                             f"l_max/2 = {formation.l_max_m / 2:.3f} m so wires clear the zone")
     return Mission(name=str(name), seed=seed, world=world, atmosphere=atmosphere, flight=flight,
                    formation=formation, mpc=mpc, inner=inner, completion=completion,
-                   zones=tuple(zones), planner=planner, trajectory=trajectory, source_path=path)
+                   failsafe=failsafe, zones=tuple(zones), planner=planner, trajectory=trajectory, source_path=path)
 
 
 def load_mission(name_or_path: str) -> Mission:
@@ -369,6 +374,7 @@ def mission_to_toml(m: Mission) -> str:
     if m.trajectory is not None:
         out += _table_lines("trajectory", m.trajectory) + [""]
     out += _table_lines("completion", m.completion) + [""]
+    out += _table_lines("failsafe", m.failsafe) + [""]
     for z in m.zones:
         out += ["[[zones]]"] + _table_lines("x", z)[1:] + [""]
     return "\n".join(out)

@@ -87,6 +87,11 @@ def main_physics(args) -> int:
         standin_links = [transport.Link(ports.standin(i),
                                    src_system=i, src_component=contract.COMP_AUTOPILOT, host=host)
                          for i in range(1, mission.world.n_uavs + 1)]
+    from onboard.inner_loop import InnerLoopBank
+
+    # the simulated autopilots' failsafe: hold and descend a UAV whose commands stopped
+    failsafe_loops = InnerLoopBank(mission.inner, mission.world.vehicle, mission.world.n_uavs,
+                                   gravity_m_s2=mission.world.gravity_m_s2)
     speed = math.inf if args.lockstep else args.speed
     if args.free_running and math.isinf(speed):
         raise ValueError("--free-running needs a finite --speed (it steps by the wall clock)")
@@ -96,7 +101,8 @@ def main_physics(args) -> int:
                        max_time_s=mission.physics_time_limit_s,
                        standin=args.autopilot_standin, standin_links=standin_links,
                        standin_loops=loops, altitude_m=mission.flight.altitude_m,
-                       telemetry_hz=args.telemetry_hz, outer_dt_s=mission.mpc.dt_s)
+                       telemetry_hz=args.telemetry_hz, outer_dt_s=mission.mpc.dt_s,
+                       failsafe=mission.failsafe, failsafe_loops=failsafe_loops)
     mode = clock_text(speed, free_running=args.free_running)
     if args.autopilot_standin:
         mode += f", stand-in {args.autopilot_standin} autopilots"
@@ -117,7 +123,8 @@ def main_physics(args) -> int:
                "speed": None if math.isinf(speed) else speed,
                "sim_time_s": node.world.time_s, "wall_s": stats.wall_s,
                "flight_sim_s": stats.steps * node.dt, "flight_wall_s": stats.flight_wall_s,
-               "longest_late_steps": stats.longest_late_steps}
+               "longest_late_steps": stats.longest_late_steps,
+               "failsafe_uavs": list(stats.failsafe_uavs)}
         if node.standin is not None:
             doc["standin"] = [{"flavour": ap.flavour, "custom_mode": ap.custom_mode_now,
                                "armed": ap.s.armed, "setpoints": ap.setpoints,
@@ -160,7 +167,8 @@ def main_onboard(args) -> int:
                            gcs_addr=gcs, lockstep=not args.free_running and autopilot is None,
                            autopilot=autopilot,
                            climb_gain_1_s=mission.flight.autopilot_climb_gain_1_s,
-                           max_climb_m_s=mission.flight.autopilot_max_climb_m_s)
+                           max_climb_m_s=mission.flight.autopilot_max_climb_m_s,
+                           failsafe=mission.failsafe)
         log(i, f"compiled in {node.warm_up():.1f} s")
         if args.delay_ready_s > 0:  # fault injection (tests): a process slow to be ready
             log(i, f"delaying ready by {args.delay_ready_s:g} s")
@@ -177,6 +185,11 @@ def main_onboard(args) -> int:
     except KeyboardInterrupt:
         log(i, "stopped by a signal before the mission ended")
         return 143
+    if node.bad_states:
+        log(i, f"{node.bad_states} implausible states refused (not finite / not a unit "
+            "quaternion)")
+    if node.physics_lost:
+        return 3
     log(i, f"done: {node.outer.mpc.soft_steps} soft, {node.outer.mpc.fallback_steps} "
         f"fallback MPC steps, {node.late_waypoints} late way-points, "
         f"{node.buffer.missing} way-point slots held (not yet arrived)")

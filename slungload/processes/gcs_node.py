@@ -22,12 +22,18 @@ from groundstation.metrics import RunMetrics, Zone, evaluate
 from groundstation.run_series import OuterRecorder, RunSeries
 from mavlink_fleet import contract, events, transport
 from mavlink_fleet.contract import mavlink
+from mavlink_fleet.liveness import Liveness
 from slungload.event_log import EventLog, names_text
 from slungload.mission import Mission
 from slungload.mission_end import MissionJudge
 from slungload.runner import make_source
 
 PROGRESS_EVERY_S = 10.0  # a progress line every this much mission time
+# every outer instant the newest way-point and the ones before it, this many in all: a lost
+# datagram is made good by the next instant's, before the onboard needs it
+WAYPOINT_REPEATS = 3
+COMMAND_RETRY_S = 0.5  # an unacknowledged command (ARM, MISSION_START, disarm) is re-sent
+DISARM_TIMEOUT_S = 5.0  # the end of the mission: disarm acknowledgements waited for this long
 PHYSICS = "physics"
 STATE_NAMES = {mavlink.MAV_STATE_BOOT: "boot", mavlink.MAV_STATE_STANDBY: "standby",
                mavlink.MAV_STATE_ACTIVE: "active"}
@@ -115,18 +121,38 @@ class GroundStation:
         self._latest_uav: dict[int, np.ndarray] = {}
         self._before_start: tuple[float, np.ndarray] | None = None
         self.wall0 = time.perf_counter()
+        # liveness of the physics and the onboards (wall clock), and the GCS's own heartbeat
+        self.liveness = Liveness(mission.failsafe.heartbeat_timeout_s)
+        self._last_beat = -1.0
+        self.rejoining: dict[int, float] = {}  # onboard -> wall time of the last (re)send
+        self.disarmed: set[int] = set()
+        self.physics_lost = False
+        self.abort_reason: str | None = None  # the mission ended for want of a peer
 
     # -- plumbing -----------------------------------------------------------------------------
     def _send(self, msg, i: int) -> None:
         self.link.send(msg, self.onboard[i])
 
     def _dispatch(self, msg) -> None:
-        match events.decode(msg, self.m):
+        ev = events.decode(msg, self.m)
+        peer = _peer_of(ev)
+        if peer is not None:
+            self.liveness.heard(peer, time.monotonic())
+        match ev:
             case events.Heartbeat(component=contract.COMP_ONBOARD) as beat:
-                self.onboard.setdefault(beat.system, self._last_addr)
+                self.onboard[beat.system] = self._last_addr  # a restarted onboard: its new one
                 self._process_state(f"onboard {beat.system}", beat.system_status)
                 if beat.ready:
                     self.ready.add(beat.system)
+                if (self.flying and not self.over and beat.system in self.started
+                        and beat.system_status == mavlink.MAV_STATE_STANDBY):
+                    # it flew and now says "ready, not started": restarted. Rejoin it
+                    self.started.discard(beat.system)
+                    self.rejoining.setdefault(beat.system, -1.0)
+                    self.events.write("rejoining", sim_s=self.sim_time_s,
+                                      process=f"onboard {beat.system}")
+                    log(f"onboard {beat.system} restarted: re-sending its window, ARM and "
+                        "MISSION_START")
             case events.Heartbeat(system=contract.SYS_PAYLOAD) as beat:
                 self._process_state(PHYSICS, beat.system_status)
                 self.physics_ready = self.physics_ready or beat.ready
@@ -136,6 +162,13 @@ class GroundStation:
                 if (ack.command == mavlink.MAV_CMD_MISSION_START
                         and ack.result == mavlink.MAV_RESULT_ACCEPTED):
                     self.started.add(ack.system)
+                    if self.rejoining.pop(ack.system, None) is not None:
+                        self.events.write("rejoined", sim_s=self.sim_time_s,
+                                          process=f"onboard {ack.system}")
+                        log(f"onboard {ack.system} rejoined at t = "
+                            f"{self.sim_time_s - self.t0:.1f} s")
+                elif ack.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and self.over:
+                    self.disarmed.add(ack.system)
             case events.PayloadPosition(time_ms=t_ms, position_ned_m=p):
                 p = np.array(p)
                 self.rec.payload(t_ms, p)
@@ -166,6 +199,8 @@ class GroundStation:
         return out + [f"onboard {i}" for i in range(1, self.m + 1) if i not in self.ready]
 
     def _pump(self, timeout_s: float) -> None:
+        self._heartbeat()
+        self._supervise()
         forwarded = None
         for msg, addr, raw in self.link.poll(timeout_s):
             if raw is not forwarded:  # each datagram as it came (a step's telemetry is one)
@@ -176,14 +211,76 @@ class GroundStation:
             self._dispatch(msg)
 
     # -- the mission --------------------------------------------------------------------------
-    def _send_waypoint(self, wp) -> None:
-        for i in range(1, self.m + 1):
+    def _send_waypoint(self, wp, uavs=None, *, forward: bool = True) -> None:
+        for i in uavs or range(1, self.m + 1):
             msg = contract.waypoint(self.link.mav, self.t0 + wp.time_s, i, wp.uav_ne_m[i - 1],
                                 self.mission.flight.altitude_m)
             self._send(msg, i)
-            for addr in self.forward:  # viewers see the references too
+            for addr in self.forward if forward else ():  # viewers see the references too
                 self.link.send_raw(msg.get_msgbuf(), addr, log=False)
         self._status()
+
+    def _command(self, i: int, command: int, param1: float = 0.0) -> None:
+        self._send(self.link.mav.command_long_encode(i, contract.COMP_ONBOARD, command, 0,
+                                                     param1, 0, 0, 0, 0, 0, 0), i)
+
+    def _heartbeat(self) -> None:
+        """HEARTBEAT as a MAV_TYPE_GCS at 1 Hz to every onboard known and the viewers: the
+        onboards' failsafes watch it."""
+        now = time.monotonic()
+        if now - self._last_beat < 1.0:
+            return
+        self._last_beat = now
+        msg = contract.heartbeat(self.link.mav, mavlink.MAV_TYPE_GCS,
+                                 mavlink.MAV_AUTOPILOT_INVALID, state=mavlink.MAV_STATE_ACTIVE)
+        for addr in [*self.onboard.values(), *self.forward]:
+            self.link.send(msg, addr)
+
+    def _supervise(self) -> None:
+        """Peers declared lost or heard again: logged, in the event log; the physics lost ends
+        the mission (nothing flies without it)."""
+        for change in self.liveness.changes(time.monotonic()):
+            name = change.peer
+            if change.lost:
+                log(f"{name} lost: nothing heard for {change.silent_s:.1f} s")
+                self.events.write("peer_lost", sim_s=self.sim_time_s or None, process=name,
+                                  silent_s=round(change.silent_s, 2))
+                if name == PHYSICS and self.flying and not self.over:
+                    self.physics_lost = True
+                    self.abort_reason = (f"physics lost: no telemetry for "
+                                         f"{change.silent_s:.1f} s")
+                    self.over = True
+            else:
+                log(f"{name} heard again")
+                self.events.write("peer_back", sim_s=self.sim_time_s or None, process=name)
+
+    def _abort_for_lost_onboards(self) -> None:
+        """An onboard lost for rejoin_window_s without coming back ends the mission; the
+        others are not disarmed (they hold on their last way-points, then their own GCS-loss
+        failsafe lands them)."""
+        now = time.monotonic()
+        for i in range(1, self.m + 1):
+            silent = self.liveness.silent_s(f"onboard {i}", now)
+            if (self.liveness.is_lost(f"onboard {i}") and silent is not None
+                    and silent > self.mission.failsafe.rejoin_window_s):
+                self.abort_reason = (f"onboard {i} lost for {silent:.0f} s (failsafe: the "
+                                     "physics flew its UAV down)")
+                self.over = True
+                return
+
+    def _rejoin(self) -> None:
+        """A restarted onboard: its window of way-points (from the current instant on), ARM
+        and MISSION_START, re-sent every COMMAND_RETRY_S until it acknowledges the start."""
+        now = time.monotonic()
+        for i, last in list(self.rejoining.items()):
+            if now - last < COMMAND_RETRY_S or i not in self.onboard:
+                continue
+            self.rejoining[i] = now
+            k_now = max(self._next_k - 1, 0)
+            for k in range(k_now, self._next_k + self.mission.mpc.horizon):
+                self._send_waypoint(self.source.at(k), [i], forward=False)
+            self._command(i, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            self._command(i, mavlink.MAV_CMD_MISSION_START)
 
     def _status(self, force: bool = False) -> None:
         """STATUSTEXT "mission: <state>[: reason]" to the viewers (1 Hz, and on changes)."""
@@ -279,7 +376,11 @@ class GroundStation:
         if self.judge.over(k, k * self.mission.mpc.dt_s, p[:2]):
             self.over = True
             return
-        self._send_waypoint(self.source.next())
+        newest = self.source.next()
+        self._send_waypoint(newest)
+        for back in range(1, WAYPOINT_REPEATS):  # again, the ones before it: loss made good
+            if newest.index - back >= 0:
+                self._send_waypoint(self.source.at(newest.index - back), forward=False)
         every = max(1, round(PROGRESS_EVERY_S / self.mission.mpc.dt_s))
         if k % every == 0:
             self._report_progress(t - self.t0, p[:2], ref.load_ne_m)
@@ -305,10 +406,23 @@ class GroundStation:
         while not self.over:
             self._pump(0.1)
             self._status()
-        for i in range(1, self.m + 1):  # disarm: the onboards end
-            self._send(self.link.mav.command_long_encode(
-                i, contract.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                0, 0, 0, 0, 0, 0, 0), i)
+            self._rejoin()
+            self._abort_for_lost_onboards()
+        if self.abort_reason is not None:
+            log(f"mission aborted: {self.abort_reason}")
+            return  # no disarm: the fleet's failsafes take over (hold, then land)
+        # disarm: the onboards end; re-sent until each acknowledges (or is gone)
+        deadline = time.monotonic() + DISARM_TIMEOUT_S
+        while time.monotonic() < deadline:
+            todo = [i for i in self.onboard if i not in self.disarmed
+                    and not self.liveness.is_lost(f"onboard {i}")]
+            if not todo:
+                break
+            for i in todo:
+                self._command(i, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+            wait_end = time.monotonic() + COMMAND_RETRY_S
+            while time.monotonic() < wait_end and any(i not in self.disarmed for i in todo):
+                self._pump(0.05)
 
     def metrics(self) -> tuple[RunMetrics, RunSeries]:
         series = self.rec.series(self.t0, self.outer)
@@ -319,10 +433,26 @@ class GroundStation:
             zones=[Zone(tuple(z.centre_ne_m), z.radius_m) for z in m.zones],
             uav_radius_m=m.world.vehicle.radius_m, goal_ne_m=self.source.goal_ne_m,
             criteria=m.completion, finished=self.judge.finished,
-            stall_reason=self.judge.stall_reason,
+            stall_reason=self.abort_reason or self.judge.stall_reason,
             mpc_soft_steps=self.mpc_soft, mpc_fallback_steps=self.mpc_fallback,
             wall_time_s=time.perf_counter() - self.wall0)
         return metrics, series
+
+
+def _peer_of(ev) -> str | None:
+    """Which process an event is a sign of life of: "physics" (it speaks for the payload and
+    the vehicles, i.1) or "onboard i"."""
+    match ev:
+        case (events.Heartbeat(component=contract.COMP_ONBOARD, system=i)
+              | events.CommandAck(component=contract.COMP_ONBOARD, system=i)
+              | events.MpcStatusReport(uav=i) | events.MpcSolveTime(uav=i)
+              | events.MpcPrediction(uav=i)):
+            return f"onboard {i}"
+        case (events.Heartbeat() | events.PayloadPosition() | events.VehiclePosition()
+              | events.VehicleAttitude() | events.WireTension() | events.Turbulence()
+              | events.LateCommands()):
+            return PHYSICS
+    return None
 
 
 def log(text: str) -> None:

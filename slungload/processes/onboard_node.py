@@ -28,9 +28,12 @@ import time
 import numpy as np
 
 from common.airframe import VehicleParams
+from common.failsafe_params import FailsafeParams
 from mavlink_fleet import codec, contract, transport
 from mavlink_fleet.contract import mavlink
+from mavlink_fleet.liveness import Liveness
 from onboard.control_loop import ControlLoop, ControlStep
+from onboard.failsafe import FlightMode, GcsLossFailsafe
 from onboard.flight_controller import OuterLoop, OuterResult
 from onboard.inner_loop import InnerLoopBank, InnerLoopParams
 from onboard.mpc_params import MpcParams
@@ -44,7 +47,7 @@ class OnboardNode:
                  physics_addr: tuple[str, int], gcs_addr: tuple[str, int],
                  lockstep: bool = True, waypoint_wait_s: float = 20.0,
                  autopilot=None, climb_gain_1_s: float = 1.0,
-                 max_climb_m_s: float = 1.0) -> None:
+                 max_climb_m_s: float = 1.0, failsafe: FailsafeParams | None = None) -> None:
         self.id = uav_id
         self.link = link
         self.mpc = mpc
@@ -73,6 +76,14 @@ class OnboardNode:
         # with an autopilot: climb-rate command per metre of altitude error, and its limit
         self.alt_gain_1_s = climb_gain_1_s
         self.max_climb_m_s = max_climb_m_s
+        # liveness of the ground station (its HEARTBEAT, its way-points) and of the physics
+        # (the state stream), on the wall clock; the GCS-loss failsafe on the flight's clock
+        self.failsafe_params = failsafe or FailsafeParams()
+        self.liveness = Liveness(self.failsafe_params.heartbeat_timeout_s)
+        self.failsafe = GcsLossFailsafe(self.failsafe_params, altitude_m)
+        self.physics_lost = False
+        self.bad_states = 0  # states refused: not finite, or not a unit quaternion
+        self._last_pos = np.array([0.0, 0.0, -altitude_m])
 
     @property
     def outer(self) -> OuterLoop:
@@ -106,8 +117,16 @@ class OnboardNode:
         kind = msg.get_type()
         if kind == "ODOMETRY":
             if msg.get_srcSystem() == self.id:
-                return contract.parse_odometry(msg)
+                s = contract.parse_odometry(msg)
+                if not _plausible(s):
+                    self.bad_states += 1  # never into the integrators
+                    return None
+                self.liveness.heard("physics", time.monotonic())
+                return s
             return None
+        if (msg.get_srcSystem() == contract.SYS_GCS
+                and msg.get_srcComponent() == contract.COMP_GCS):
+            self.liveness.heard("gcs", time.monotonic())
         tgt_sys = getattr(msg, "target_system", None)
         tgt_comp = getattr(msg, "target_component", None)
         if tgt_sys != self.id or tgt_comp not in (contract.COMP_ONBOARD, 0):
@@ -181,7 +200,9 @@ class OnboardNode:
         now = time.monotonic()
         if now - self._last_beat >= 1.0:
             self._last_beat = now
-            if self.started:
+            if self.started and self.failsafe.mode is not FlightMode.MISSION:
+                state = mavlink.MAV_STATE_CRITICAL  # flying its failsafe
+            elif self.started:
                 state = mavlink.MAV_STATE_ACTIVE
             else:
                 state = mavlink.MAV_STATE_STANDBY if self.ready else mavlink.MAV_STATE_BOOT
@@ -201,6 +222,7 @@ class OnboardNode:
         pending: contract.VehicleTruth | None = None
         while not self.done:
             self._heartbeat()
+            self._supervise()
             for res in self.control.background_results():
                 self._publish_outer(res)
             s = self._poll(0.05 if pending is None else 0.0)
@@ -229,6 +251,7 @@ class OnboardNode:
             return
         self._last_t = t
         self._stepped = True
+        self._last_pos = s.position_ned_m
         state = (s.position_ned_m.reshape(1, 3), s.velocity_ned_m_s.reshape(1, 3),
                  s.quat_wxyz.reshape(1, 4), s.rate_frd_rad_s.reshape(1, 3))
         if t < self.mission_t0 - 1e-9:  # started, but the mission begins at mission_t0: hold
@@ -238,7 +261,8 @@ class OnboardNode:
                 self._motors(t, self.control.hold(*state))
             return
         tick = self.control.tick_of(t)
-        if self.lockstep and self.control.outer_due(tick):
+        self._failsafe_step(t, tick)
+        if self.lockstep and self.control.outer_due(tick) and not self.control.holding(0):
             # at its instant, exactly as the in-process runner; the window's last way-point,
             # k + N - 1, was streamed at the previous instant (one ahead): it is normally here
             # already, and waiting for it keeps the run exact
@@ -281,12 +305,52 @@ class OnboardNode:
         self._last_setpoint = (v_ref.copy(), -climb, acc.copy())
         self.autopilot.update(t, *self._last_setpoint)
 
+    # -- failsafes ----------------------------------------------------------------------------
+    def _supervise(self) -> None:
+        """Act on peers declared lost or heard again (wall clock)."""
+        for change in self.liveness.changes(time.monotonic()):
+            if change.peer == "physics" and change.lost:
+                log(self.id, f"physics lost: no state for {change.silent_s:.1f} s; exiting")
+                self.physics_lost = True
+                self.done = True
+            elif change.peer == "gcs" and change.lost:
+                log(self.id, f"ground station lost: nothing heard for {change.silent_s:.1f} s")
+                if self.started and self.failsafe.gcs_lost(self._last_t, self._last_pos[:2]):
+                    self.control.hold_position(0, self.failsafe.hold_ne_m)
+                    log(self.id, f"failsafe: holding at north {self._last_pos[0]:.2f} m, east "
+                        f"{self._last_pos[1]:.2f} m (t = {self._last_t:.2f} s); landing after "
+                        f"{self.failsafe_params.gcs_loss_land_s:g} s")
+            elif change.peer == "gcs":
+                log(self.id, "ground station heard again")
+
+    def _failsafe_step(self, t: float, tick: int) -> None:
+        """The GCS-loss failsafe at the state of time t: hold -> land, and back to the
+        mission once the ground station is heard again and its way-points cover this window."""
+        fs = self.failsafe
+        if fs.mode is FlightMode.MISSION:
+            return
+        if fs.update(t):
+            log(self.id, f"failsafe: landing at {self.failsafe_params.land_speed_m_s:g} m/s to "
+                f"{self.failsafe_params.land_altitude_m:g} m (t = {t:.2f} s)")
+        self.control.altitude_m[0] = fs.altitude_ref_m
+        if self.control.outer_due(tick) and not self.liveness.is_lost("gcs"):
+            k = self.buffer.step_of(t)
+            if all(self.buffer.has(k + j) for j in range(self.mpc.horizon)):
+                was = fs.mode
+                fs.resume()
+                self.control.hold_position(0, None)
+                self.control.altitude_m[0] = fs.altitude_ref_m
+                log(self.id, f"failsafe over ({was.value}): way-points again, mission resumed "
+                    f"at t = {t:.2f} s")
+
     def _await_waypoint(self, target_time_s: float) -> None:
         k = self.buffer.step_of(target_time_s)
         deadline = time.monotonic() + self.wait_s
-        while not self.buffer.has(k) and time.monotonic() < deadline and not self.done:
+        while (not self.buffer.has(k) and time.monotonic() < deadline and not self.done
+               and not self.control.holding(0)):
             self._heartbeat()
             self._poll(0.02)
+            self._supervise()
         if not self.buffer.has(k):
             self.late_waypoints += 1
 
@@ -306,6 +370,14 @@ def warm_up_inner_path(inner: InnerLoopBank, altitude_m: float, uav_id: int = 1)
         s.quat_wxyz.reshape(1, 4), s.rate_frd_rad_s.reshape(1, 3), np.zeros((1, 2)),
         np.zeros((1, 2)), np.array([altitude_m]), np.zeros(1))
     codec.parse_datagram(contract.actuators(mav, 0.0, cmd[0]).pack(mav))
+
+
+def _plausible(s: contract.VehicleTruth) -> bool:
+    """A state worth flying on: finite, and its quaternion a unit one (to 1 %)."""
+    values = (s.position_ned_m, s.velocity_ned_m_s, s.quat_wxyz, s.rate_frd_rad_s)
+    if not (np.isfinite(s.time_s) and all(np.all(np.isfinite(v)) for v in values)):
+        return False
+    return abs(float(np.dot(s.quat_wxyz, s.quat_wxyz)) - 1.0) < 0.02
 
 
 def log(uav_id: int, text: str) -> None:

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.failsafe_params import FailsafeParams
 from common.frames import ned_to_body
 from mavlink_fleet import codec, contract, transport
 from mavlink_fleet.contract import mavlink
@@ -47,6 +48,7 @@ class PhysicsStats:
     wall_s: float = 0.0
     flight_wall_s: float = 0.0  # from the first integrated step to the last
     longest_late_steps: int = 0  # free-running: the longest run of late commands of one UAV
+    failsafe_uavs: tuple[int, ...] = ()  # UAVs (1-based) the failsafe flew at some point
 
 
 class PhysicsNode:
@@ -56,7 +58,8 @@ class PhysicsNode:
                  max_time_s: float = 1e9, standin: str | None = None,
                  standin_links: list[transport.Link] | None = None, standin_loops=None,
                  altitude_m: float = 10.0, telemetry_hz: float = contract.TELEMETRY_HZ,
-                 outer_dt_s: float = 0.5) -> None:
+                 outer_dt_s: float = 0.5, failsafe: FailsafeParams | None = None,
+                 failsafe_loops=None) -> None:
         self.world = world
         self._telemetry_every = _steps_per_sample(telemetry_hz, inner_dt_s, outer_dt_s)
         self.link = link
@@ -80,6 +83,15 @@ class PhysicsNode:
         self.stopped = False
         self.paused = False
         self._cmd[:] = world.config.hover_motor_commands()
+        # the simulated autopilot's failsafe (a UAV whose commands stopped: lockstep, dropped
+        # after lockstep_wait_s of wall time; free-running, after command_timeout_s of flight)
+        self.failsafe_params = failsafe or FailsafeParams()
+        self.failsafe_loops = failsafe_loops  # InnerLoopBank of M, or None: no failsafe
+        self.in_failsafe = np.zeros(self.m, dtype=bool)
+        self._fs_alt = np.zeros(self.m)
+        self._fs_since = np.zeros(self.m)  # simulation time each UAV's failsafe began
+        self._fs_zero = np.zeros((self.m, 2))
+        self._fs_ever: set[int] = set()
         # stand-in autopilots: their links to the onboards, their state machines, their loops
         self.standin = None
         if standin is not None:
@@ -168,6 +180,48 @@ class PhysicsNode:
         self.stats.commands += 1
         if abs(t - self._step_t) < 1e-7:
             self._answered.add(i)
+        if self.in_failsafe[i] and t >= self.world.time_s - 1e-7:
+            self.in_failsafe[i] = False  # its onboard answers the current state again
+            log(f"UAV {i + 1}: commands again at t = {t:.2f} s; failsafe over")
+
+    # -- the simulated autopilots' failsafe ------------------------------------------------------
+    def _flown_by_failsafe(self) -> set[int]:
+        return set(np.flatnonzero(self.in_failsafe).tolist())
+
+    def _enter_failsafe(self, uavs: list[int], why: str) -> None:
+        """UAVs (0-based) whose commands stopped: from now on the simulated autopilot flies
+        them, holding their position and descending at land_speed_m_s to land_altitude_m
+        (ArduPilot's and PX4's land failsafe), until their onboard answers again."""
+        pos = self.world.uav_views()[0]
+        for i in uavs:
+            if self.in_failsafe[i]:
+                continue
+            self.in_failsafe[i] = True
+            self._fs_ever.add(i + 1)
+            self._fs_alt[i] = -pos[i, 2]
+            self._fs_since[i] = self.world.time_s
+            self.failsafe_loops.vel_int[i] = 0.0
+            self.failsafe_loops.alt_int[i] = 0.0
+            self.failsafe_loops._has_prev[i] = False
+            log(f"UAV {i + 1}: {why}; failsafe: holding position "
+                f"{self.failsafe_params.command_hold_s:g} s, then descending at "
+                f"{self.failsafe_params.land_speed_m_s:g} m/s to "
+                f"{self.failsafe_params.land_altitude_m:g} m (t = {self.world.time_s:.2f} s)")
+        self.stats.failsafe_uavs = tuple(sorted(self._fs_ever))
+
+    def _failsafe_motors(self) -> None:
+        """Motor commands of the UAVs in failsafe (the others keep their onboard's)."""
+        if self.failsafe_loops is None or not self.in_failsafe.any():
+            return
+        p = self.failsafe_params
+        descending = self.in_failsafe & (self.world.time_s - self._fs_since >= p.command_hold_s)
+        self._fs_alt[:] = np.where(descending,
+                                   np.maximum(self._fs_alt - p.land_speed_m_s * self.dt,
+                                              p.land_altitude_m), self._fs_alt)
+        pos, vel, quat, rate = self.world.uav_views()
+        cmd = self.failsafe_loops.step(pos, vel, quat, rate, self._fs_zero, self._fs_zero,
+                                       self._fs_alt, np.zeros(self.m))
+        self._cmd[self.in_failsafe] = cmd[self.in_failsafe]
 
     # -- stand-in autopilots ------------------------------------------------------------------
     def _receive_standin(self) -> None:
@@ -288,7 +342,8 @@ class PhysicsNode:
         """Run every compiled function of the per-step path once, on scratch copies, so that
         the clock never waits for a compiler; returns the seconds it took."""
         t0 = time.perf_counter()
-        warm_up_step_path(self.world, self._cmd, self.standin_loops if self.standin else None)
+        warm_up_step_path(self.world, self._cmd,
+                          self.standin_loops if self.standin else self.failsafe_loops)
         return time.perf_counter() - t0
 
     # -- loops ------------------------------------------------------------------------------
@@ -315,12 +370,19 @@ class PhysicsNode:
             t = self._step_t = self._k * self.dt
             self._answered = {i for i in range(self.m) if abs(self._cmd_time[i] - t) < 1e-7}
             self._publish()
-            last_send = time.monotonic()
-            while not self.stopped and len(self._answered) < self.m:
+            last_send = wait0 = time.monotonic()
+            while not self.stopped and len(self._answered | self._flown_by_failsafe()) < self.m:
                 self._receive(0.05)
                 if time.monotonic() - last_send > self.resend_s:
                     self._publish()
                     last_send = time.monotonic()
+                if (self._k > 0 and self.failsafe_loops is not None
+                        and time.monotonic() - wait0 > self.failsafe_params.lockstep_wait_s):
+                    missing = sorted(set(range(self.m)) - self._answered
+                                     - self._flown_by_failsafe())
+                    self._enter_failsafe(missing, f"no command for t = {t:.2f} s after "
+                                         f"{self.failsafe_params.lockstep_wait_s:g} s of wall "
+                                         "time: dropped from lockstep")
             if self.stopped:
                 break
             if throttle is not None and self._k > 0:
@@ -333,6 +395,7 @@ class PhysicsNode:
                 break
             if self.standin is not None:
                 self._standin_motors()
+            self._failsafe_motors()
             if self._k == 0:
                 flight0 = time.perf_counter()
                 if throttle is not None:
@@ -401,6 +464,14 @@ class PhysicsNode:
                                                     int(self._late_run.max()))
             if self.standin is not None:
                 self._standin_motors()
+            if self.failsafe_loops is not None:
+                stale = (self._cmd_time >= 0) & (
+                    t - self._cmd_time > self.failsafe_params.command_timeout_s)
+                fresh = np.flatnonzero(stale & ~self.in_failsafe)
+                if fresh.size:
+                    self._enter_failsafe(list(fresh), f"no command for "
+                                         f"{self.failsafe_params.command_timeout_s:g} s")
+            self._failsafe_motors()
             self.world.step(self._cmd, self.dt)
             self._k += 1
             self.stats.steps += 1

@@ -1,0 +1,263 @@
+"""Faults in flight, by real processes and kill -9: the ground station lost (the formation
+holds, then lands), an onboard lost (the physics' failsafe flies its UAV down; restarted, it
+rejoins), the physics lost (everyone exits, saying so). Lockstep, as fast as the host allows."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sitl_helpers import alive, events, free_offset  # noqa: E402  (tests/sitl)
+from waiting import wait_until  # noqa: E402
+
+from mavlink_fleet import codec, contract
+from slungload.mission import load_mission, mission_to_toml
+
+CLI = [sys.executable, "-m", "slungload.cli"]
+DEADLINE_S = 900.0
+
+
+def _mission_file(tmp_path: Path, **failsafe) -> Path:
+    """paper-obstacles with some [failsafe] fields changed (shorter waits, same behaviour)."""
+    text = mission_to_toml(load_mission("paper-obstacles"))
+    for key, value in failsafe.items():
+        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
+        assert n == 1, key
+    path = tmp_path / "mission.in.toml"
+    path.write_text(text)
+    return path
+
+
+class Fleet:
+    """The processes of a lockstep fleet, started by hand (as scripts/sitl_by_hand.sh), with
+    their logs in tmp_path/logs and the run folder tmp_path/run."""
+
+    def __init__(self, tmp_path: Path, mission: Path) -> None:
+        self.mission = str(mission)
+        self.offset = free_offset()
+        self.ports = contract.Ports.shifted(self.offset)
+        self.logs = tmp_path / "logs"
+        self.logs.mkdir()
+        self.run = tmp_path / "run"
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._files = []
+
+    def start(self, name: str, *argv: str) -> subprocess.Popen:
+        f = open(self.logs / f"{name}.log", "a")  # noqa: SIM115 - closed in stop()
+        self._files.append(f)
+        p = subprocess.Popen([*CLI, *argv, "--mission", self.mission,
+                              "--port-offset", str(self.offset)], stdout=f,
+                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        self.procs[name] = p
+        return p
+
+    def start_all(self) -> None:
+        self.start("gcs", "gcs", "--out", str(self.run))
+        self.start("physics", "physics", "--lockstep")
+        for i in range(1, 5):
+            self.start_onboard(i)
+
+    def start_onboard(self, i: int) -> subprocess.Popen:
+        return self.start(f"onboard_{i}", "onboard", "--id", str(i))
+
+    def log(self, name: str) -> str:
+        return (self.logs / f"{name}.log").read_text(errors="replace")
+
+    def kill(self, name: str) -> None:
+        self.procs[name].send_signal(signal.SIGKILL)
+        self.procs[name].wait(timeout=30)
+
+    def wait_mission_time(self, t_s: float) -> None:
+        def reached():
+            return any(e["event"] == "progress" and e["t_s"] >= t_s for e in events(self.run))
+        wait_until(reached, DEADLINE_S, lambda: f"mission time {t_s} s never reached: "
+                   + self.log("gcs")[-2000:])
+
+    def stop(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+        for f in self._files:
+            f.close()
+
+
+@pytest.fixture()
+def fleet_factory(tmp_path):
+    made = []
+
+    def make(**failsafe) -> Fleet:
+        fleet = Fleet(tmp_path, _mission_file(tmp_path, **failsafe))
+        made.append(fleet)
+        return fleet
+
+    yield make
+    for f in made:
+        f.stop()
+
+
+def _listen_as_gcs(fleet: Fleet, until, timeout_s: float = DEADLINE_S):
+    """With the GCS dead, bind its port and read the physics' telemetry: returns the UAVs'
+    positions {uav: [(t_s, ned)]} until ``until(positions)`` is true."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((contract.HOST, fleet.ports.gcs))
+    sock.settimeout(1.0)
+    positions: dict[int, list] = {i: [] for i in range(1, 5)}
+    deadline = time.monotonic() + timeout_s
+    try:
+        while not until(positions):
+            assert time.monotonic() < deadline, "the telemetry never showed what was awaited"
+            try:
+                data = sock.recv(65536)
+            except TimeoutError:
+                continue
+            for msg in codec.parse_datagram(data):
+                if (msg.get_type() == "LOCAL_POSITION_NED" and 1 <= msg.get_srcSystem() <= 4):
+                    positions[msg.get_srcSystem()].append(
+                        (msg.time_boot_ms * 1e-3, np.array([msg.x, msg.y, msg.z])))
+    finally:
+        sock.close()
+    return positions
+
+
+def _hold_points(fleet: Fleet) -> dict[int, tuple[float, np.ndarray]]:
+    """From each onboard's log: when it declared the GCS lost and where it holds."""
+    out = {}
+    for i in range(1, 5):
+        m = re.search(r"failsafe: holding at north (\S+) m, east (\S+) m \(t = (\S+) s\)",
+                      fleet.log(f"onboard_{i}"))
+        if m:
+            out[i] = (float(m.group(3)), np.array([float(m.group(1)), float(m.group(2))]))
+    return out
+
+
+@pytest.mark.slow
+def test_gcs_killed_the_formation_holds_its_slots_then_lands_together(fleet_factory):
+    fleet = fleet_factory(gcs_loss_land_s=40.0)
+    fleet.start_all()
+    fleet.wait_mission_time(20.0)
+    fleet.kill("gcs")
+    hold_s, land_s = 30.0, 40.0
+    landed_alt = load_mission("paper-obstacles").failsafe.land_altitude_m
+
+    def enough(positions):
+        holds = _hold_points(fleet)
+        if len(holds) < 4:
+            return False
+        t_end = max(t for t, _ in holds.values()) + land_s + 20.0
+        return all(p and p[-1][0] >= t_end for p in positions.values())
+
+    positions = _listen_as_gcs(fleet, enough)
+    holds = _hold_points(fleet)
+    worst_hold, lowest_end = 0.0, []
+    for i, (t_decl, hold) in holds.items():
+        samples = [(t, p) for t, p in positions[i] if t_decl <= t <= t_decl + hold_s]
+        assert samples, f"UAV {i}: no telemetry during its hold"
+        worst_hold = max(worst_hold, max(np.linalg.norm(p[:2] - hold) for _, p in samples))
+        end = [p for t, p in positions[i] if t >= t_decl + land_s + 15.0]
+        lowest_end.append(-end[-1][2])
+        # landing: every UAV comes down to the landing altitude, still over its slot
+        assert abs(-end[-1][2] - landed_alt) < 0.5, f"UAV {i} at {-end[-1][2]:.2f} m"
+        assert np.linalg.norm(end[-1][:2] - hold) < 1.0
+    print(f"\nGCS killed: worst horizontal distance from the hold point over {hold_s:g} s: "
+          f"{worst_hold:.3f} m; altitudes after landing {np.round(lowest_end, 2).tolist()} m")
+    assert worst_hold < 1.0
+    for i in range(1, 5):
+        assert fleet.procs[f"onboard_{i}"].poll() is None  # still flying its failsafe
+
+
+@pytest.mark.slow
+def test_onboard_killed_and_restarted_rejoins_and_the_mission_completes(fleet_factory):
+    fleet = fleet_factory()
+    fleet.start_all()
+    fleet.wait_mission_time(20.0)
+    fleet.kill("onboard_1")
+    time.sleep(3.0)  # fault injection: the restart comes 3 s (wall) after the crash
+    fleet.start_onboard(1)
+    assert fleet.procs["gcs"].wait(timeout=DEADLINE_S) == 0, fleet.log("gcs")[-3000:]
+    metrics = json.loads((fleet.run / "metrics.json").read_text())
+    kinds = [e["event"] for e in events(fleet.run)]
+    print(f"\nonboard 1 killed and restarted: completed {metrics['completed']}, E_mean "
+          f"{metrics['e_mean_m']:.3f} m, E_max {metrics['e_max_m']:.3f} m, max tilt "
+          f"{metrics['max_tilt_deg']:.1f} deg")
+    assert "rejoined" in kinds
+    assert metrics["completed"] is True, metrics["failure_reason"]
+
+
+@pytest.mark.slow
+def test_onboard_killed_for_good_the_physics_lands_its_uav_and_the_run_ends_saying_why(
+        fleet_factory):
+    fleet = fleet_factory(lockstep_wait_s=3.0, rejoin_window_s=20.0)
+    fleet.start_all()
+    fleet.wait_mission_time(20.0)
+    fleet.kill("onboard_1")
+    assert fleet.procs["gcs"].wait(timeout=DEADLINE_S) == 0, fleet.log("gcs")[-3000:]
+    metrics = json.loads((fleet.run / "metrics.json").read_text())
+    print(f"\nonboard 1 killed: {metrics['failure_reason']}")
+    assert metrics["completed"] is False
+    assert "onboard 1 lost" in metrics["failure_reason"]
+    physics = fleet.log("physics")
+    assert "UAV 1: no command for t = " in physics and "dropped from lockstep" in physics
+    # the physics flies UAV 1 down, upright: its attitude after the drop stays within 30 deg
+    landed_alt = load_mission("paper-obstacles").failsafe.land_altitude_m
+    fleet.kill("gcs") if fleet.procs["gcs"].poll() is None else None
+    tilts, alts = [], []
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((contract.HOST, fleet.ports.gcs))
+    sock.settimeout(1.0)
+    deadline = time.monotonic() + DEADLINE_S
+    try:
+        while not (alts and alts[-1] < landed_alt + 0.3):
+            assert time.monotonic() < deadline, f"UAV 1 never came down: {alts[-5:]}"
+            try:
+                data = sock.recv(65536)
+            except TimeoutError:
+                continue
+            for msg in codec.parse_datagram(data):
+                if msg.get_srcSystem() != 1:
+                    continue
+                if msg.get_type() == "LOCAL_POSITION_NED":
+                    alts.append(-msg.z)
+                elif msg.get_type() == "ATTITUDE_QUATERNION":
+                    x, y = msg.q2, msg.q3
+                    # tilt: the angle between body down and NED down, acos(R_33)
+                    tilts.append(math.degrees(math.acos(max(-1.0, min(1.0,
+                                                                  1 - 2 * (x * x + y * y))))))
+    finally:
+        sock.close()
+    print(f"UAV 1 flown down by the physics' failsafe: max tilt {max(tilts):.1f} deg, "
+          f"altitude {alts[0]:.2f} -> {alts[-1]:.2f} m")
+    assert max(tilts) < 30.0
+
+
+@pytest.mark.slow
+def test_physics_killed_every_onboard_and_the_gcs_exit_saying_so(fleet_factory):
+    fleet = fleet_factory()
+    fleet.start_all()
+    fleet.wait_mission_time(10.0)
+    fleet.kill("physics")
+    t_kill = time.monotonic()
+    for i in range(1, 5):
+        fleet.procs[f"onboard_{i}"].wait(timeout=60)
+    onboards_s = time.monotonic() - t_kill
+    wait_until(lambda: "physics lost" in fleet.log("gcs"), 60, "the GCS never said so")
+    said_s = time.monotonic() - t_kill
+    fleet.procs["gcs"].wait(timeout=300)
+    print(f"\nphysics killed: the onboards exited after {onboards_s:.1f} s, the GCS said so "
+          f"after {said_s:.1f} s and exited, its run folder written, after "
+          f"{time.monotonic() - t_kill:.1f} s")
+    for i in range(1, 5):
+        assert fleet.procs[f"onboard_{i}"].returncode == 3
+        assert "physics lost" in fleet.log(f"onboard_{i}")
+    metrics = json.loads((fleet.run / "metrics.json").read_text())
+    assert "physics lost" in metrics["failure_reason"]
+    assert not any(alive(p.pid) for p in fleet.procs.values())
