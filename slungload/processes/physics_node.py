@@ -371,11 +371,19 @@ class PhysicsNode:
             self._answered = {i for i in range(self.m) if abs(self._cmd_time[i] - t) < 1e-7}
             self._publish()
             last_send = wait0 = time.monotonic()
+            said = False
             while not self.stopped and len(self._answered | self._flown_by_failsafe()) < self.m:
                 self._receive(0.05)
                 if time.monotonic() - last_send > self.resend_s:
                     self._publish()
                     last_send = time.monotonic()
+                if (not said and self._k > 0 and time.monotonic() - wait0
+                        > self.failsafe_params.heartbeat_timeout_s):
+                    said = True  # the clock stands: say for whom
+                    missing = sorted(set(range(self.m)) - self._answered)
+                    log(f"lockstep: the clock waits at t = {t:.2f} s for the command of UAV(s) "
+                        f"{[i + 1 for i in missing]} ({time.monotonic() - wait0:.0f} s so far; "
+                        f"dropped after {self.failsafe_params.lockstep_wait_s:g} s)")
                 if (self._k > 0 and self.failsafe_loops is not None
                         and time.monotonic() - wait0 > self.failsafe_params.lockstep_wait_s):
                     missing = sorted(set(range(self.m)) - self._answered
