@@ -16,7 +16,8 @@ the replay read events, never message fields.
                                     NAMED_VALUE_FLOAT "mpc_stat"         MpcStatusReport
                                     NAMED_VALUE_FLOAT "mpc_ms"           MpcSolveTime
                                     DEBUG_FLOAT_ARRAY "mpc_nom"          MpcPrediction
-    gcs         255.190             SET_POSITION_TARGET_LOCAL_NED        WaypointSent
+    gcs         255.190             HEARTBEAT (MAV_TYPE_GCS)             Heartbeat
+                                    SET_POSITION_TARGET_LOCAL_NED        WaypointSent
                                     (way-point mask, to i.191)
                                     STATUSTEXT "mission: <state>[: why]" MissionStatus
 
@@ -49,8 +50,8 @@ MISSION_STATUS_PREFIX = "mission:"  # the ground station's STATUSTEXT "mission: 
 # -- events ------------------------------------------------------------------------------------
 @dataclass(frozen=True, slots=True)
 class Heartbeat:
-    """A fleet process's HEARTBEAT: onboard i (i.191), UAV i's autopilot (i.1) or the physics
-    (100.1). ``system_status`` is MAV_STATE (readiness: the contract's docstring)."""
+    """A fleet process's HEARTBEAT: onboard i (i.191), UAV i's autopilot (i.1), the physics
+    (100.1) or the ground station (255.190). ``system_status`` is MAV_STATE (readiness: the contract's docstring)."""
 
     system: int
     component: int
@@ -260,12 +261,15 @@ def _is_gcs(system: int, component: int) -> bool:
 def _heartbeat(msg, system: int, component: int, n_uavs: int) -> Heartbeat | None:
     if not (_is_physics(system, component)
             or _uav(system, component, contract.COMP_ONBOARD, n_uavs)
-            or _uav(system, component, contract.COMP_AUTOPILOT, n_uavs)):
+            or _uav(system, component, contract.COMP_AUTOPILOT, n_uavs)
+            or (system == contract.SYS_GCS and component == contract.COMP_GCS)):
         return None
     mav_type = _uint(getattr(msg, "type", None), 8)
     base_mode = _uint(getattr(msg, "base_mode", None), 8)
     status = _uint(getattr(msg, "system_status", None), 8)
     if mav_type is None or base_mode is None or status is None:
+        return None
+    if system == contract.SYS_GCS and mav_type != mavlink.MAV_TYPE_GCS:
         return None
     return Heartbeat(system, component, mav_type, base_mode, status)
 

@@ -52,5 +52,10 @@ class Liveness:
         return None if last is None else now_s - last
 
     @property
+    def heard_count(self) -> int:
+        """How many peers have been heard at least once."""
+        return len(self._last)
+
+    @property
     def lost(self) -> frozenset[str]:
         return frozenset(self._lost)

@@ -63,6 +63,7 @@ class SceneInfo:
     start_ne_m: np.ndarray
     given_path_ne_m: np.ndarray | None = None  # a given payload trajectory (circle missions)
     given_path_l_m: float = 0.0  # its formation size l
+    heartbeat_timeout_s: float = 3.0  # a process silent this long is shown lost
     _pinv: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -121,6 +122,7 @@ class SceneInfo:
             goal_ne_m=np.array(mission.goal_ne_m, dtype=float),
             goal_radius_m=mission.completion.goal_radius_m,
             start_ne_m=np.array(mission.flight.start_ne_m, dtype=float),
+            heartbeat_timeout_s=mission.failsafe.heartbeat_timeout_s,
             given_path_ne_m=given,
             given_path_l_m=mission.trajectory.l_m if mission.trajectory is not None else 0.0)
 
@@ -162,6 +164,8 @@ class Frame:
     version: int = 0  # changes when the slow parts (paths, way-points, charts) change
     mpc_prediction_ne_m: np.ndarray | None = None  # (M, K, 2) MPC nominal x^, NaN-padded
     late_commands: int | None = None  # free-running physics: late motor commands so far
+    lost_processes: tuple[str, ...] = ()  # heard, then silent for a heartbeat time-out
+    processes_heard: int = 0  # fleet processes heard so far (physics, onboards, GCS)
 
     @property
     def uav_known(self) -> np.ndarray:

@@ -80,6 +80,9 @@ class Panel:
             ("min UAV separation", _fmt(frame.min_uav_separation_m, "m")),
             ("turbulence W20", w20), ("MPC", mpc_text),
         ]
+        if frame.processes_heard:  # liveness: a process silent for a heartbeat time-out
+            rows.append(("processes", "lost: " + ", ".join(frame.lost_processes)
+                         if frame.lost_processes else f"{frame.processes_heard} alive"))
         if frame.late_commands is not None:  # only a free-running physics counts them
             rows.append(("late motor commands", str(frame.late_commands)))
         self.stats_md.content = "\n".join(f"- {k} **{v}**" if k != "sim time"

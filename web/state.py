@@ -31,6 +31,7 @@ import numpy as np
 from groundstation.metrics import Zone, min_pair_distance_m, zone_clearances_m
 from mavlink_fleet import contract, events
 from mavlink_fleet.contract import mavlink
+from mavlink_fleet.liveness import Liveness
 from web.frame import Frame, History, SceneInfo
 
 TRAIL_PERIOD_S = 0.1  # the trail and the charts keep one sample per this much sim time
@@ -70,6 +71,7 @@ class LiveState:
         self._last_trail_t = -np.inf
         self._speed_samples: deque[tuple[float, float]] = deque(maxlen=400)
         self._late: int | None = None  # free-running physics: late motor commands so far
+        self._liveness = Liveness(info.heartbeat_timeout_s)  # the fleet's processes
         self._version = 0
         self._cache_version = -1
         self._cache_built = -np.inf
@@ -82,6 +84,8 @@ class LiveState:
         event = events.decode(msg, self.info.n_uavs)
         with self._lock:
             self.messages += 1
+            if isinstance(event, events.Heartbeat):
+                self._liveness.heard(_process_name(event), self._clock())
             match event:
                 case events.PayloadPosition(time_ms=t_ms, position_ned_m=p):
                     self._on_payload(t_ms, np.array(p, dtype=float))
@@ -161,6 +165,14 @@ class LiveState:
             self._version += 1
 
     # -- out --------------------------------------------------------------------------------
+    def _lost_now(self) -> tuple[str, ...]:
+        """The processes heard once and silent for longer than a heartbeat time-out now."""
+        self._liveness.changes(self._clock())
+        return tuple(sorted(self._liveness.lost))
+
+    def _heard_count(self) -> int:
+        return self._liveness.heard_count
+
     def _speed(self) -> float | None:
         """Simulated seconds per wall second over the last 3 s of wall time (0 when the
         telemetry stopped, None before there is enough of it)."""
@@ -225,7 +237,17 @@ class LiveState:
                 reference_ned_m=slow["reference"], trail_ned_m=slow["trail"],
                 history=History(slow["hist_t"], slow["hist_tension"], slow["e_t"], slow["e"]),
                 control_text=self._control, version=self._cache_version,
-                mpc_prediction_ne_m=slow["prediction"], late_commands=self._late)
+                mpc_prediction_ne_m=slow["prediction"], late_commands=self._late,
+                lost_processes=self._lost_now(), processes_heard=self._heard_count())
+
+
+def _process_name(beat: events.Heartbeat) -> str:
+    """The fleet process a HEARTBEAT stands for (the physics speaks for the vehicles, i.1)."""
+    if beat.system == contract.SYS_GCS:
+        return "ground station"
+    if beat.component == contract.COMP_ONBOARD:
+        return f"onboard {beat.system}"
+    return "physics"
 
 
 def _ack_text(command: int, result: int) -> str:

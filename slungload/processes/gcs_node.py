@@ -156,7 +156,7 @@ class GroundStation:
             case events.Heartbeat(system=contract.SYS_PAYLOAD) as beat:
                 self._process_state(PHYSICS, beat.system_status)
                 self.physics_ready = self.physics_ready or beat.ready
-            case events.Heartbeat() as beat:  # a UAV's autopilot (i.1)
+            case events.Heartbeat(component=contract.COMP_AUTOPILOT) as beat:  # UAV i (i.1)
                 self.vehicles.add(beat.system)
             case events.CommandAck(component=contract.COMP_ONBOARD) as ack:
                 if (ack.command == mavlink.MAV_CMD_MISSION_START
@@ -448,7 +448,7 @@ def _peer_of(ev) -> str | None:
               | events.MpcStatusReport(uav=i) | events.MpcSolveTime(uav=i)
               | events.MpcPrediction(uav=i)):
             return f"onboard {i}"
-        case (events.Heartbeat() | events.PayloadPosition() | events.VehiclePosition()
+        case (events.Heartbeat(component=contract.COMP_AUTOPILOT) | events.PayloadPosition() | events.VehiclePosition()
               | events.VehicleAttitude() | events.WireTension() | events.Turbulence()
               | events.LateCommands()):
             return PHYSICS

@@ -84,7 +84,11 @@ def test_heartbeats_of_the_fleet():
     quad = contract.heartbeat(ENC, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC)
     assert decoded(quad, 3, AUTOPILOT) == events.Heartbeat(
         3, AUTOPILOT, mavlink.MAV_TYPE_QUADROTOR, 0, mavlink.MAV_STATE_ACTIVE)
-    # not a fleet process: the ground station, the web view, a QGroundControl
+    # the ground station beats as a GCS (its onboards' failsafes watch it)
+    gcs = contract.heartbeat(ENC, mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID)
+    assert decoded(gcs, *GCS) == events.Heartbeat(*GCS, mavlink.MAV_TYPE_GCS, 0,
+                                                  mavlink.MAV_STATE_ACTIVE)
+    # not a fleet process: something else at the GCS's id, the web view, a QGroundControl
     assert decoded(quad, *GCS) is None
     assert decoded(quad, contract.SYS_GCS, 191) is None
     assert decoded(quad, contract.SYS_GCS, 0) is None

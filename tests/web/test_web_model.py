@@ -192,6 +192,39 @@ def test_mpc_predictions_are_each_uavs_latest():
     assert np.isnan(pred[1]).all() and np.isnan(pred[3]).all()
 
 
+def test_the_panel_knows_which_processes_fell_silent():
+    """A process heard (HEARTBEAT) and then silent for the mission's heartbeat time-out is
+    shown lost; heard again, it is not."""
+    mission = load_mission("paper-obstacles")
+    info = SceneInfo.from_mission(mission)
+    clock = FakeClock()
+    state = LiveState(info, clock=clock)
+    rx = mavlink.MAVLink(None)
+
+    def beat(system, component, mav_type):
+        mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
+        state.feed(_through_the_wire(mav, rx, contract.heartbeat(
+            mav, mav_type, mavlink.MAV_AUTOPILOT_INVALID, state=mavlink.MAV_STATE_ACTIVE)))
+
+    def everyone_but_onboard_2():
+        beat(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT, mavlink.MAV_TYPE_GENERIC)
+        beat(contract.SYS_GCS, contract.COMP_GCS, mavlink.MAV_TYPE_GCS)
+        for i in (1, 3, 4):
+            beat(i, contract.COMP_ONBOARD, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+
+    everyone_but_onboard_2()
+    beat(2, contract.COMP_ONBOARD, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+    first = state.snapshot()
+    assert first.processes_heard == 6 and first.lost_processes == ()
+    timeout = mission.failsafe.heartbeat_timeout_s
+    for _ in range(4):  # onboard 2 falls silent; the others beat at 1 Hz
+        clock.now += 1.0
+        everyone_but_onboard_2()
+    assert state.snapshot().lost_processes == (("onboard 2",) if 4.0 > timeout else ())
+    beat(2, contract.COMP_ONBOARD, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+    assert state.snapshot().lost_processes == ()
+
+
 def test_replay_frame_at_a_slider_value_is_that_instant():
     """The replay slider gives decimal times (15.2 s); the recorded telemetry times are whole
     milliseconds held as floats (15200 ms * 1e-3 = 15.200000000000001 > 15.2). frame_at must
