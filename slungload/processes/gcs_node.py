@@ -200,7 +200,6 @@ class GroundStation:
 
     def _pump(self, timeout_s: float) -> None:
         self._heartbeat()
-        self._supervise()
         forwarded = None
         for msg, addr, raw in self.link.poll(timeout_s):
             if raw is not forwarded:  # each datagram as it came (a step's telemetry is one)
@@ -209,6 +208,9 @@ class GroundStation:
                     self.link.send_raw(raw, fwd, log=False)
             self._last_addr = addr
             self._dispatch(msg)
+        # after the socket is read: a GCS that was itself held up (a busy host, a long plan)
+        # must not take the datagrams waiting for it as silence
+        self._supervise()
 
     # -- the mission --------------------------------------------------------------------------
     def _send_waypoint(self, wp, uavs=None, *, forward: bool = True) -> None:

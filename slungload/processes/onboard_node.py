@@ -222,10 +222,12 @@ class OnboardNode:
         pending: contract.VehicleTruth | None = None
         while not self.done:
             self._heartbeat()
-            self._supervise()
             for res in self.control.background_results():
                 self._publish_outer(res)
             s = self._poll(0.05 if pending is None else 0.0)
+            # after the socket is read: a process that was itself held up (a busy host) must
+            # not take the datagrams waiting for it as silence
+            self._supervise()
             if s is not None:
                 pending = s
             if pending is None:
