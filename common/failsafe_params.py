@@ -16,8 +16,9 @@ from common.validation import check_range
 @dataclass(frozen=True)
 class FailsafeParams:
     # wall clock: a peer whose HEARTBEAT (or, for the physics, state stream) has not been heard
-    # for this long is lost (3 missed beats at 1 Hz)
-    heartbeat_timeout_s: float = 3.0
+    # for this long is lost (5 missed beats at 1 Hz: a cold start on a busy host stalls a
+    # process for seconds, and 3 s once took a live physics for dead)
+    heartbeat_timeout_s: float = 5.0
     # onboard, GCS lost: hold the formation slot, then after this much more wall time land
     gcs_loss_land_s: float = 60.0
     # landing: descent rate, and the UAV altitude it ends at (4 m: the payload ~0.7 m above the

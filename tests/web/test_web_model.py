@@ -217,10 +217,13 @@ def test_the_panel_knows_which_processes_fell_silent():
     first = state.snapshot()
     assert first.processes_heard == 6 and first.lost_processes == ()
     timeout = mission.failsafe.heartbeat_timeout_s
-    for _ in range(4):  # onboard 2 falls silent; the others beat at 1 Hz
+    for _ in range(int(timeout)):  # onboard 2 falls silent; the others beat at 1 Hz
         clock.now += 1.0
         everyone_but_onboard_2()
-    assert state.snapshot().lost_processes == (("onboard 2",) if 4.0 > timeout else ())
+    assert state.snapshot().lost_processes == ()  # not yet: silent for the time-out exactly
+    clock.now += 1.0
+    everyone_but_onboard_2()
+    assert state.snapshot().lost_processes == ("onboard 2",)
     beat(2, contract.COMP_ONBOARD, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
     assert state.snapshot().lost_processes == ()
 
