@@ -373,7 +373,7 @@ class PhysicsNode:
             last_send = wait0 = time.monotonic()
             said = False
             while not self.stopped and len(self._answered | self._flown_by_failsafe()) < self.m:
-                self._receive(0.05)
+                self._receive(min(0.05, self.resend_s))  # a lost state is re-sent on time
                 if time.monotonic() - last_send > self.resend_s:
                     self._publish()
                     last_send = time.monotonic()
