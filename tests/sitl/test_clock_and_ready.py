@@ -258,7 +258,8 @@ def test_the_start_gives_up_naming_who_never_became_ready():
         assert "not ready after 3 s: physics, onboards 1-4" in msg
         assert "never heard: physics, onboards 1, 3-4" in msg  # onboard 2 was heard booting
         assert gs.process_state == {"onboard 2": "boot"}
-        assert peer.poll(0.2) == []  # nothing was sent to the onboard that was heard
+        # nothing but the GCS's HEARTBEAT was sent to the onboard that was heard
+        assert {m.get_type() for m, _, _ in peer.poll(0.2)} <= {"HEARTBEAT"}
         assert [e["event"] for e in gs.events.events].count("first_waypoint") == 0
     finally:
         link.close()
