@@ -188,7 +188,10 @@ def test_gcs_killed_the_formation_holds_its_slots_then_lands_together(fleet_fact
 
 @pytest.mark.slow
 def test_onboard_killed_and_restarted_rejoins_and_the_mission_completes(fleet_factory):
-    fleet = fleet_factory()
+    """Restarted 3 s after the crash, within the lockstep wait (60 s here: a restart on a busy
+    host takes 5-15 s; a UAV dropped to the physics' failsafe while the others fly on is
+    dragged by its wire: the mission pause that would hold the others is not built yet)."""
+    fleet = fleet_factory(lockstep_wait_s=60.0)
     fleet.start_all()
     fleet.wait_mission_time(20.0)
     fleet.kill("onboard_1")
