@@ -12,6 +12,7 @@ import time
 
 from mavlink_fleet.codec import parse_datagram
 from mavlink_fleet.contract import HOST, heartbeat, mavlink
+from mavlink_fleet.link_shaper import LinkShaper
 
 
 class TlogWriter:
@@ -38,10 +39,12 @@ class Link:
     autopilots' UDP links do; every MAVLink parser reads it as a byte stream): one system call
     and one wake-up of the receiver per step instead of one per message. ``poll`` returns every
     message waiting, with the address and the datagram it came in. No blocking reads in control
-    loops: ``poll(timeout_s)`` waits at most that long for the first datagram."""
+    loops: ``poll(timeout_s)`` waits at most that long for the first datagram. With a
+    ``shaper`` (``mavlink_fleet.link_shaper``) every datagram it sends goes through the shaper,
+    which may drop or delay it (what the .tlog and ``sent`` count is what was handed over)."""
 
     def __init__(self, port: int, *, src_system: int, src_component: int, host: str = HOST,
-                 tlog: TlogWriter | None = None) -> None:
+                 tlog: TlogWriter | None = None, shaper: LinkShaper | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self.sock.bind((host, port))
@@ -49,6 +52,7 @@ class Link:
         self.port = self.sock.getsockname()[1]
         self.mav = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self.tlog = tlog
+        self.shaper = shaper  # loss and delay on what it sends (mavlink_fleet.link_shaper)
         self._pending: dict[tuple[str, int], bytearray] = {}
         self._seq: dict[tuple, int] = {}  # (system, component, peer) -> next sequence number
         self.sent = 0
@@ -92,6 +96,8 @@ class Link:
                 buf.clear()
 
     def _sendto(self, data: bytes, addr: tuple[str, int]) -> bool:
+        if self.shaper is not None:  # the one way out of every datagram: send, drop or delay
+            return self.shaper.sendto(self.sock, data, addr)
         try:
             self.sock.sendto(data, addr)
         except OSError:  # peer gone (ICMP unreachable); UDP keeps no state, nothing to undo
@@ -142,6 +148,8 @@ class Link:
         return out
 
     def close(self) -> None:
+        if self.shaper is not None:  # its thread sends on the socket: stopped first
+            self.shaper.close()
         self.sock.close()
         if self.tlog is not None:
             self.tlog.close()

@@ -72,7 +72,10 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     import signal
     import time
 
+    from slungload.processes.commands import link_shaping
+
     launched = time.time()
+    shaping = link_shaping(args)  # refused here, naming the flag, before anything starts
 
     def _interrupt(signum, frame):  # SIGTERM like Ctrl-C: stop every process we started
         raise KeyboardInterrupt
@@ -91,6 +94,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
                            standin=args.autopilot_standin,
                            web_port=None if args.no_web else args.port,
                            port_offset=args.port_offset, launched_unix_s=launched,
+                           link_shaping=shaping,
                            log=lambda s: print(s, file=sys.stderr, flush=True))
     except SitlError as exc:
         print(f"slungload sitl: {exc}", file=sys.stderr)
@@ -184,6 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--autopilot-standin", choices=["ardupilot", "px4"])
     st.add_argument("--port-offset", type=int, default=0, help="shift every MAVLink port")
     st.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    from slungload.processes.commands import add_link_shaping_arguments
+
+    add_link_shaping_arguments(st)
     st.set_defaults(func=_cmd_sitl)
 
     from slungload.sweep.cli import add_sweep_commands

@@ -16,9 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mavlink_fleet import contract
+from mavlink_fleet.link_shaper import LinkShaping
 from slungload.event_log import EventTail, names_text
 from slungload.mission import Mission, mission_to_toml
-from slungload.processes.commands import clock_text
+from slungload.processes.commands import clock_text, link_shaping_argv
 
 
 @dataclass
@@ -141,11 +142,13 @@ class StoryTeller:
 def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
              free_running: bool = False, standin: str | None = None,
              web_port: int | None = None, port_offset: int = 0, log=print,
-             launched_unix_s: float | None = None) -> dict:
+             launched_unix_s: float | None = None,
+             link_shaping: LinkShaping | None = None) -> dict:
     """Fly the mission with real processes; returns the metrics object (raises SitlError if a
     process died). The clock is lockstep throttled to ``speed`` x real time (``inf``: as fast
     as the host allows), or with ``free_running`` the physics steps by the wall clock with the
-    newest commands."""
+    newest commands. ``link_shaping``: loss and delay at the socket of every process (each
+    logs what its shaper did when it exits)."""
     if free_running and not math.isfinite(speed):
         raise ValueError("free_running needs a finite speed")
     launched = time.time() if launched_unix_s is None else launched_unix_s
@@ -155,7 +158,10 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
     mission_file = out_dir / "mission.toml"
     mission_file.write_text(mission_to_toml(mission))
     precompile(mission, log)
-    common = ["--mission", str(mission_file), "--port-offset", str(port_offset)]
+    shaping = link_shaping_argv(link_shaping)  # the same shaper flags for every process
+    common = ["--mission", str(mission_file), "--port-offset", str(port_offset), *shaping]
+    if shaping:
+        log(f"sitl: link shaper: {link_shaping.describe()}")
     ports = contract.Ports.shifted(port_offset)
     children: list[Child] = []
     story = StoryTeller(out_dir / "events.jsonl", speed=speed, free_running=free_running,
@@ -183,7 +189,7 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
                                            f"127.0.0.1:{ports.web}",
                                            "--physics",
                                            f"127.0.0.1:{ports.physics}",
-                                           "--mission", str(mission_file)], log_dir,
+                                           "--mission", str(mission_file), *shaping], log_dir,
                                    essential=False))
             log(f"sitl: web view on http://127.0.0.1:{web_port}")
         ground = _spawn("gcs", gcs, log_dir)

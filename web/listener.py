@@ -19,6 +19,7 @@ import threading
 
 from mavlink_fleet import contract, transport
 from mavlink_fleet.contract import mavlink
+from mavlink_fleet.link_shaper import LinkShaper
 from web.state import LiveState
 
 COMP_WEB = 191  # the view speaks as 255.191 (the ground station is 255.190)
@@ -26,8 +27,10 @@ COMP_WEB = 191  # the view speaks as 255.191 (the ground station is 255.190)
 
 class Listener:
     def __init__(self, state: LiveState, listen: tuple[str, int],
-                 physics: tuple[str, int] | None) -> None:
+                 physics: tuple[str, int] | None, *,
+                 shaper: LinkShaper | None = None) -> None:
         self.state = state
+        self.shaper = shaper  # loss and delay on the controls it sends (the link shaper)
         self.listen = listen
         self.physics = physics
         self._link: transport.Link | None = None
@@ -44,7 +47,8 @@ class Listener:
     def connect(self) -> None:
         """Bind the socket (separate from the constructor: no network I/O there)."""
         host, port = self.listen
-        self._link = transport.Link(port, src_system=contract.SYS_GCS, src_component=COMP_WEB, host=host)
+        self._link = transport.Link(port, src_system=contract.SYS_GCS, src_component=COMP_WEB,
+                                    host=host, shaper=self.shaper)
 
     def start(self) -> None:
         if self._link is None:

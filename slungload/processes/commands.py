@@ -14,6 +14,7 @@ from pathlib import Path
 
 from mavlink_fleet import contract, transport
 from mavlink_fleet.contract import mavlink
+from mavlink_fleet.link_shaper import PAIRS, LinkShaper, LinkShaping, PeerRoles
 
 
 def _stop_on_sigterm() -> None:
@@ -60,6 +61,58 @@ def positive_speed(text: str) -> float:
     return value
 
 
+def add_link_shaping_arguments(p) -> None:
+    """The link shaper's flags (``mavlink_fleet.link_shaper``), the same on ``slungload sitl``
+    and on every process it starts."""
+    g = p.add_argument_group("link shaper", "fault injection at the socket: loss and delay on "
+                             "the datagrams this process sends to the chosen peers")
+    g.add_argument("--link-loss", type=float, default=0.0, metavar="PCT",
+                   help="drop PCT %% of the datagrams on the shaped links, in [0, 100] "
+                        "(default 0; deterministic per message and attempt, seeded)")
+    g.add_argument("--link-latency-ms", type=float, default=0.0, metavar="MS",
+                   help="delay every kept datagram by at least MS ms, >= 0 (default 0)")
+    g.add_argument("--link-jitter-ms", type=float, default=0.0, metavar="MS",
+                   help="and by a further 0..MS ms, uniform (datagrams may overtake one "
+                        "another), >= 0 (default 0)")
+    g.add_argument("--link-seed", type=int, default=0, metavar="N",
+                   help="seed of the drops and delays, in [0, 2^32 - 1] (default 0)")
+    g.add_argument("--link-peers", default="all", metavar="all|PAIR[,PAIR]",
+                   help=f"the links shaped: all (default) or pairs of {', '.join(PAIRS)}")
+
+
+def link_shaping(args) -> LinkShaping:
+    """The validated shaper config of the flags (ValueError naming the flag and its range)."""
+    return LinkShaping(loss_pct=args.link_loss, latency_ms=args.link_latency_ms,
+                       jitter_ms=args.link_jitter_ms, seed=args.link_seed,
+                       peers=args.link_peers)
+
+
+def link_shaping_argv(shaping: LinkShaping | None) -> list[str]:
+    """The flags that give a child process the same shaper (none if it does nothing)."""
+    if shaping is None or not shaping.active:
+        return []
+    return ["--link-loss", repr(shaping.loss_pct), "--link-latency-ms", repr(shaping.latency_ms),
+            "--link-jitter-ms", repr(shaping.jitter_ms), "--link-seed", str(shaping.seed),
+            "--link-peers", shaping.peers]
+
+
+def process_shaper(args, role: str, ports: contract.Ports, n_uavs: int,
+            known: dict[tuple[str, int], str] | None = None) -> LinkShaper | None:
+    """This process's shaper from its flags, or None when they ask for nothing. ``known``:
+    peers given by address (--physics, --gcs), whose role their port may not tell."""
+    shaping = link_shaping(args)
+    if not shaping.active:
+        return None
+    return LinkShaper(shaping, role=role, peer_roles=PeerRoles(ports, n_uavs, known=known))
+
+
+def shaper_report(shaper: LinkShaper | None) -> str | None:
+    """What a process's shaper did, for its last log lines (None without one)."""
+    if shaper is None:
+        return None
+    return f"link shaper ({shaper.shaping.describe()}): {shaper.stats.summary()}"
+
+
 def _mission(args):
     from slungload.mission import load_mission
 
@@ -74,9 +127,17 @@ def main_physics(args) -> int:
     mission = _mission(args)
     ports = contract.Ports.shifted(args.port_offset)
     host = args.host
-    link = transport.Link(ports.physics, src_system=1, src_component=contract.COMP_AUTOPILOT, host=host)
     onboard = [(args.onboard_host, ports.onboard(i)) for i in range(1, mission.world.n_uavs + 1)]
     gcs = contract.parse_addr(args.gcs) if args.gcs else (host, ports.gcs)
+    shaper = process_shaper(args, "physics", ports, mission.world.n_uavs,
+                     {gcs: "gcs", **{a: "onboard" for a in onboard}})
+    link = transport.Link(ports.physics, src_system=1, src_component=contract.COMP_AUTOPILOT,
+                          host=host, shaper=shaper)
+    resend = {}  # lockstep: a step's state is re-sent after this long without every answer
+    if shaper is not None and shaper.shaping.applies("physics", "onboard"):
+        # shaped onboard links: soon after the round trip the shaper adds (a lost state or
+        # answer would otherwise cost the default 0.2 s a time)
+        resend["resend_s"] = 0.01 + 2e-3 * (shaper.shaping.latency_ms + shaper.shaping.jitter_ms)
     standin_links = loops = None
     if args.autopilot_standin:
         from onboard.inner_loop import InnerLoopBank
@@ -96,7 +157,8 @@ def main_physics(args) -> int:
                        max_time_s=mission.physics_time_limit_s,
                        standin=args.autopilot_standin, standin_links=standin_links,
                        standin_loops=loops, altitude_m=mission.flight.altitude_m,
-                       telemetry_hz=args.telemetry_hz, outer_dt_s=mission.mpc.dt_s)
+                       telemetry_hz=args.telemetry_hz, outer_dt_s=mission.mpc.dt_s,
+                       **resend)
     mode = clock_text(speed, free_running=args.free_running)
     if args.autopilot_standin:
         mode += f", stand-in {args.autopilot_standin} autopilots"
@@ -111,6 +173,8 @@ def main_physics(args) -> int:
         stats = node.stats
     log(f"stopped at t = {node.world.time_s:.2f} s after {stats.steps} steps, "
         f"{stats.missed} missed commands")
+    if (report := shaper_report(link.shaper)) is not None:
+        log(report)
     if args.stats:
         doc = {"steps": stats.steps, "missed": stats.missed, "n_uavs": mission.world.n_uavs,
                "free_running": bool(args.free_running),
@@ -135,10 +199,12 @@ def main_onboard(args) -> int:
     if not 1 <= i <= mission.world.n_uavs:
         raise ValueError(f"--id = {i} is out of range [1, {mission.world.n_uavs}]")
     ports = contract.Ports.shifted(args.port_offset)
-    link = transport.Link(ports.onboard(i), src_system=i, src_component=contract.COMP_ONBOARD,
-                     host=args.host)
     physics = contract.parse_addr(args.physics) if args.physics else (args.host, ports.physics)
     gcs = contract.parse_addr(args.gcs) if args.gcs else (args.host, ports.gcs)
+    shaper = process_shaper(args, "onboard", ports, mission.world.n_uavs,
+                            {physics: "physics", gcs: "gcs"})
+    link = transport.Link(ports.onboard(i), src_system=i, src_component=contract.COMP_ONBOARD,
+                          host=args.host, shaper=shaper)
     autopilot = None
     if args.autopilot:
         os.environ.setdefault("MAVLINK20", "1")  # mavutil reads it on import: MAVLink 2
@@ -177,6 +243,9 @@ def main_onboard(args) -> int:
     except KeyboardInterrupt:
         log(i, "stopped by a signal before the mission ended")
         return 143
+    finally:
+        if (report := shaper_report(link.shaper)) is not None:
+            log(i, report)
     log(i, f"done: {node.outer.mpc.soft_steps} soft, {node.outer.mpc.fallback_steps} "
         f"fallback MPC steps, {node.late_waypoints} late way-points, "
         f"{node.buffer.missing} way-point slots held (not yet arrived)")
@@ -202,7 +271,8 @@ def main_gcs(args) -> int:
         out.mkdir(parents=True, exist_ok=True)
         tlog = transport.TlogWriter(str(out / "flight.tlog"))
     link = transport.Link(ports.gcs, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS,
-                     host=args.host, tlog=tlog)
+                          host=args.host, tlog=tlog,
+                          shaper=process_shaper(args, "gcs", ports, mission.world.n_uavs))
     forward = [contract.parse_addr(a) for a in args.forward]
     events = EventLog(out / "events.jsonl" if out is not None else None)
     gs = GroundStation(mission, link, forward=forward, events=events)
@@ -212,6 +282,8 @@ def main_gcs(args) -> int:
         gs.fly()
     except KeyboardInterrupt:
         log("interrupted: writing what was flown")
+    if (report := shaper_report(link.shaper)) is not None:  # before the slow writes
+        log(report)
     metrics, series = gs.metrics()
     doc = metrics.as_dict()
     events.write("mission_over", sim_s=gs.sim_time_s, completed=doc["completed"],
@@ -254,6 +326,7 @@ def add_process_commands(sub) -> None:
     p.add_argument("--telemetry-hz", type=float, default=contract.TELEMETRY_HZ,
                    help="vehicle and payload telemetry to the ground station, Hz (must divide "
                         f"the inner rate and the outer step; default {contract.TELEMETRY_HZ:g})")
+    add_link_shaping_arguments(p)
     p.set_defaults(func=main_physics)
 
     o = sub.add_parser("onboard", help="one UAV's onboard process")
@@ -273,6 +346,7 @@ def add_process_commands(sub) -> None:
                         "/dev/ttyACM0, tcp:HOST:PORT); the MPC then streams velocity setpoints")
     o.add_argument("--baud", type=int, default=921600, help="serial baud rate")
     o.add_argument("--port-offset", type=int, default=0)
+    add_link_shaping_arguments(o)
     o.set_defaults(func=main_onboard)
 
     g = sub.add_parser("gcs", help="the ground station process (planner, fleet, metrics)")
@@ -284,4 +358,5 @@ def add_process_commands(sub) -> None:
     g.add_argument("--out", help="write the run folder here")
     g.add_argument("--json", action="store_true")
     g.add_argument("--port-offset", type=int, default=0)
+    add_link_shaping_arguments(g)
     g.set_defaults(func=main_gcs)
