@@ -97,7 +97,7 @@ def link_shaping_argv(shaping: LinkShaping | None) -> list[str]:
 
 
 def process_shaper(args, role: str, ports: contract.Ports, n_uavs: int,
-            known: dict[tuple[str, int], str] | None = None) -> LinkShaper | None:
+                   known: dict[tuple[str, int], str] | None = None) -> LinkShaper | None:
     """This process's shaper from its flags, or None when they ask for nothing. ``known``:
     peers given by address (--physics, --gcs), whose role their port may not tell."""
     shaping = link_shaping(args)
@@ -130,14 +130,15 @@ def main_physics(args) -> int:
     onboard = [(args.onboard_host, ports.onboard(i)) for i in range(1, mission.world.n_uavs + 1)]
     gcs = contract.parse_addr(args.gcs) if args.gcs else (host, ports.gcs)
     shaper = process_shaper(args, "physics", ports, mission.world.n_uavs,
-                     {gcs: "gcs", **{a: "onboard" for a in onboard}})
+                            {gcs: "gcs", **{a: "onboard" for a in onboard}})
     link = transport.Link(ports.physics, src_system=1, src_component=contract.COMP_AUTOPILOT,
                           host=host, shaper=shaper)
     resend = {}  # lockstep: a step's state is re-sent after this long without every answer
     if shaper is not None and shaper.shaping.applies("physics", "onboard"):
         # shaped onboard links: soon after the round trip the shaper adds (a lost state or
         # answer would otherwise cost the default 0.2 s a time)
-        resend["resend_s"] = 0.01 + 2e-3 * (shaper.shaping.latency_ms + shaper.shaping.jitter_ms)
+        added_ms = shaper.shaping.latency_ms + shaper.shaping.jitter_ms
+        resend["resend_s"] = 0.01 + 2e-3 * added_ms
     standin_links = loops = None
     if args.autopilot_standin:
         from onboard.inner_loop import InnerLoopBank
