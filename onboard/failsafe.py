@@ -8,6 +8,8 @@
                                 down together, wires taut)
     HOLD / LAND --GCS back and way-points for now--> MISSION (from where the UAV is: the MPC's
                                 window is the way-points again)
+    MISSION --the GCS pauses the mission (another UAV lost)--> PAUSED (hold, no landing);
+    PAUSED --way-points for now--> MISSION; PAUSED --GCS lost--> HOLD
 
 Times are the flight's (simulation) time; when the loss is declared is the caller's business
 (``mavlink_fleet.liveness``, on the wall clock).
@@ -24,6 +26,7 @@ from common.failsafe_params import FailsafeParams
 
 class FlightMode(enum.Enum):
     MISSION = "mission"
+    PAUSED = "paused"
     HOLD = "hold"
     LAND = "land"
 
@@ -41,11 +44,22 @@ class GcsLossFailsafe:
     def gcs_lost(self, time_s: float, position_ne_m: np.ndarray) -> bool:
         """The GCS was declared lost at flight time time_s, the UAV at position_ne_m: hold
         there. True if this changed the mode."""
+        if self.mode not in (FlightMode.MISSION, FlightMode.PAUSED):
+            return False
+        if self.mode is FlightMode.MISSION:
+            self.hold_ne_m = np.array(position_ne_m, dtype=float).reshape(2)
+        self.mode = FlightMode.HOLD  # paused: where it holds already
+        self._since_s = time_s
+        return True
+
+    def pause(self, position_ne_m: np.ndarray) -> bool:
+        """The ground station holds the mission: hold at position_ne_m until its way-points
+        cover now again (no landing: the ground station is there). True if this changed
+        the mode."""
         if self.mode is not FlightMode.MISSION:
             return False
-        self.mode = FlightMode.HOLD
+        self.mode = FlightMode.PAUSED
         self.hold_ne_m = np.array(position_ne_m, dtype=float).reshape(2)
-        self._since_s = time_s
         return True
 
     def resume(self) -> bool:

@@ -53,6 +53,11 @@ class WaypointBuffer:
         for j, p in enumerate(np.asarray(points_ne_m, dtype=float)):
             self._points.setdefault(k0 + j, p.copy())
 
+    def clear(self) -> None:
+        """Forget every way-point (a paused mission goes on under a new clock)."""
+        self._points.clear()
+        self._start = 0
+
     @property
     def first_time_s(self) -> float:
         """Target time of the earliest way-point held."""

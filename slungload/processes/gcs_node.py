@@ -105,7 +105,12 @@ class GroundStation:
         self.process_state: dict[str, str] = {}  # "physics", "onboard i" -> boot/standby/...
         self.events = events if events is not None else EventLog(None)
         self._progress: tuple[float, float] | None = None  # (mission s, wall s) of the last
-        self.t0 = 0.0  # simulation time of way-point index 0
+        self.t0 = 0.0  # simulation time the mission started (the series' time origin)
+        # simulation time of way-point index 0: t0, later than t0 after a pause
+        self.wp_t0 = 0.0
+        self.paused = False  # an onboard is lost: the others hold, the reference stands
+        self._pause_acked: set[int] = set()
+        self._pause_sent = -1.0
         self.rec = FleetRecorder(self.m)
         self.outer = OuterRecorder(self.m)
         self.mpc_soft = 0
@@ -145,7 +150,8 @@ class GroundStation:
                 if beat.ready:
                     self.ready.add(beat.system)
                 if (self.flying and not self.over and beat.system in self.started
-                        and beat.system_status == mavlink.MAV_STATE_STANDBY):
+                        and beat.system_status in (mavlink.MAV_STATE_BOOT,
+                                                   mavlink.MAV_STATE_STANDBY)):
                     # it flew and now says "ready, not started": restarted. Rejoin it
                     self.started.discard(beat.system)
                     self.rejoining.setdefault(beat.system, -1.0)
@@ -153,6 +159,7 @@ class GroundStation:
                                       process=f"onboard {beat.system}")
                     log(f"onboard {beat.system} restarted: re-sending its window, ARM and "
                         "MISSION_START")
+                    self._pause(f"onboard {beat.system} restarted")
             case events.Heartbeat(system=contract.SYS_PAYLOAD) as beat:
                 self._process_state(PHYSICS, beat.system_status)
                 self.physics_ready = self.physics_ready or beat.ready
@@ -169,6 +176,8 @@ class GroundStation:
                             f"{self.sim_time_s - self.t0:.1f} s")
                 elif ack.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and self.over:
                     self.disarmed.add(ack.system)
+                elif ack.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE and self.paused:
+                    self._pause_acked.add(ack.system)
             case events.PayloadPosition(time_ms=t_ms, position_ned_m=p):
                 p = np.array(p)
                 self.rec.payload(t_ms, p)
@@ -215,7 +224,7 @@ class GroundStation:
     # -- the mission --------------------------------------------------------------------------
     def _send_waypoint(self, wp, uavs=None, *, forward: bool = True) -> None:
         for i in uavs or range(1, self.m + 1):
-            msg = contract.waypoint(self.link.mav, self.t0 + wp.time_s, i, wp.uav_ne_m[i - 1],
+            msg = contract.waypoint(self.link.mav, self.wp_t0 + wp.time_s, i, wp.uav_ne_m[i - 1],
                                 self.mission.flight.altitude_m)
             self._send(msg, i)
             for addr in self.forward if forward else ():  # viewers see the references too
@@ -247,6 +256,8 @@ class GroundStation:
                 log(f"{name} lost: nothing heard for {change.silent_s:.1f} s")
                 self.events.write("peer_lost", sim_s=self.sim_time_s or None, process=name,
                                   silent_s=round(change.silent_s, 2))
+                if name.startswith("onboard") and self.flying and not self.over:
+                    self._pause(f"{name} lost")
                 if name == PHYSICS and self.flying and not self.over:
                     self.physics_lost = True
                     self.abort_reason = (f"physics lost: no telemetry for "
@@ -255,6 +266,48 @@ class GroundStation:
             else:
                 log(f"{name} heard again")
                 self.events.write("peer_back", sim_s=self.sim_time_s or None, process=name)
+
+    # -- pause: an onboard is lost, the others hold -----------------------------------------
+    def _pause(self, why: str) -> None:
+        """Hold the mission: every other onboard holds where it is (DO_PAUSE_CONTINUE 0,
+        re-sent until acknowledged), the reference stands; it goes on when the fleet is whole
+        again (``_hold_or_continue``)."""
+        if self.paused:
+            return
+        self.paused = True
+        self._pause_acked = set()
+        self._pause_sent = -1.0
+        self.events.write("mission_paused", sim_s=self.sim_time_s, reason=why)
+        log(f"mission paused at t = {self.sim_time_s - self.t0:.1f} s: {why}; the others hold")
+
+    def _hold_or_continue(self) -> None:
+        if not self.paused:
+            return
+        whole = (len(self.started) == self.m and not self.rejoining
+                 and not any(self.liveness.is_lost(f"onboard {i}")
+                             or self.process_state.get(f"onboard {i}") in ("boot", "standby")
+                             for i in range(1, self.m + 1)))
+        now = time.monotonic()
+        if not whole:
+            if now - self._pause_sent >= COMMAND_RETRY_S:
+                self._pause_sent = now
+                for i in self.started - self._pause_acked:
+                    self._command(i, mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 0.0)
+            return
+        # the fleet is whole: the way-point clock moves on by the pause, index k_p (where the
+        # reference stood) a little ahead of now; every onboard gets the window from there
+        dt = self.mission.mpc.dt_s
+        k_p = self._next_k
+        self.wp_t0 = ((np.floor(self.sim_time_s / dt)
+                       + round(self.mission.flight.start_ahead_s / dt)) * dt - k_p * dt)
+        for k in range(k_p, k_p + self.mission.mpc.horizon):
+            self._send_waypoint(self.source.at(k), forward=k == k_p + self.mission.mpc.horizon - 1)
+        for i in range(1, self.m + 1):
+            self._command(i, mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 1.0)
+        self.paused = False
+        self.events.write("mission_continued", sim_s=self.sim_time_s,
+                          first_waypoint_s=self.wp_t0 + k_p * dt)
+        log(f"mission continues: way-point {k_p} at t = {self.wp_t0 + k_p * dt:.1f} s")
 
     def _abort_for_lost_onboards(self) -> None:
         """An onboard lost for rejoin_window_s without coming back ends the mission; the
@@ -327,6 +380,7 @@ class GroundStation:
         dt = self.mission.mpc.dt_s
         if self.sim_time_s > 0:  # the clock already runs: start a little ahead, on the grid
             self.t0 = (np.floor(self.sim_time_s / dt) + round(self.mission.flight.start_ahead_s / dt)) * dt
+        self.wp_t0 = self.t0
         log(f"mission clock: way-point 0 at t = {self.t0:.1f} s")
         self.events.write("first_waypoint", sim_s=self.sim_time_s or None, time_s=self.t0)
         # the first N-1 way-points and, one outer step ahead of need, index N-1
@@ -365,7 +419,7 @@ class GroundStation:
         self.sim_time_s = max(self.sim_time_s, t)
         dt = self.mission.mpc.dt_s
         while (self.flying and not self.over
-               and t >= self.t0 + self._next_k * dt - 1e-4):
+               and not self.paused and t >= self.wp_t0 + self._next_k * dt - 1e-4):
             self._outer_instant(t, p)
 
     def _outer_instant(self, t: float, p: np.ndarray) -> None:
@@ -410,6 +464,7 @@ class GroundStation:
             self._status()
             self._rejoin()
             self._abort_for_lost_onboards()
+            self._hold_or_continue()
         if self.abort_reason is not None:
             log(f"mission aborted: {self.abort_reason}")
             return  # no disarm: the fleet's failsafes take over (hold, then land)

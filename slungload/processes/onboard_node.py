@@ -147,6 +147,14 @@ class OnboardNode:
                     self.started = True
                 else:
                     result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            elif msg.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
+                # 0: hold where it is (another UAV is lost), the way-points of the old clock
+                # forgotten; 1: go on, once the new way-points cover now (they resume it)
+                if msg.param1 < 0.5 and self.started and self.failsafe.pause(self._last_pos[:2]):
+                    self.buffer.clear()
+                    self.control.hold_position(0, self.failsafe.hold_ne_m)
+                    log(self.id, f"mission paused by the ground station at t = "
+                        f"{self._last_t:.2f} s: holding")
             else:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
             self.link.send(self.link.mav.command_ack_encode(msg.command, result, 0, 0,

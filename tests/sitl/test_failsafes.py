@@ -188,10 +188,11 @@ def test_gcs_killed_the_formation_holds_its_slots_then_lands_together(fleet_fact
 
 @pytest.mark.slow
 def test_onboard_killed_and_restarted_rejoins_and_the_mission_completes(fleet_factory):
-    """Restarted 3 s after the crash, within the lockstep wait (60 s here: a restart on a busy
-    host takes 5-15 s; a UAV dropped to the physics' failsafe while the others fly on is
-    dragged by its wire: the mission pause that would hold the others is not built yet)."""
-    fleet = fleet_factory(lockstep_wait_s=60.0)
+    """Restarted 3 s after the crash: the ground station pauses the mission (the others hold)
+    while onboard 1 is lost, re-arms and re-starts it, and goes on from where the reference
+    stood (whether or not the physics' failsafe flew UAV 1 meanwhile: a restart on a busy
+    host takes 5-15 s, the lockstep wait 10 s)."""
+    fleet = fleet_factory()
     fleet.start_all()
     fleet.wait_mission_time(20.0)
     fleet.kill("onboard_1")
@@ -204,6 +205,8 @@ def test_onboard_killed_and_restarted_rejoins_and_the_mission_completes(fleet_fa
           f"{metrics['e_mean_m']:.3f} m, E_max {metrics['e_max_m']:.3f} m, max tilt "
           f"{metrics['max_tilt_deg']:.1f} deg")
     assert "rejoined" in kinds
+    assert kinds.index("mission_paused") < kinds.index("rejoined") < kinds.index(
+        "mission_continued")
     assert metrics["completed"] is True, metrics["failure_reason"]
 
 
@@ -221,6 +224,8 @@ def test_onboard_killed_for_good_the_physics_lands_its_uav_and_the_run_ends_sayi
     assert "onboard 1 lost" in metrics["failure_reason"]
     physics = fleet.log("physics")
     assert "UAV 1: no command for t = " in physics and "dropped from lockstep" in physics
+    for i in (2, 3, 4):  # the others held (the mission paused), then their own failsafe
+        assert "mission paused by the ground station" in fleet.log(f"onboard_{i}")
     # the physics flies UAV 1 down, upright: its attitude after the drop stays within 30 deg
     landed_alt = load_mission("paper-obstacles").failsafe.land_altitude_m
     fleet.kill("gcs") if fleet.procs["gcs"].poll() is None else None
