@@ -134,13 +134,16 @@ def evaluate(
     mpc_soft_steps: int,
     mpc_fallback_steps: int,
     wall_time_s: float,
+    interrupted: bool = False,
 ) -> RunMetrics:
     """Metrics and the completion verdict of a run from its time series.
 
     The inner-rate series give everything but E (27)-(29), which comes from the outer
     samples. ``slack_time_s`` (M,) is the caller's: the in-process runner's is the world's
     (accumulated at the physics rate), the ground station's ``series.sampled_slack_time_s()``.
-    ``finished``: the reference reached its goal/end before the time limit.
+    ``finished``: the reference reached its goal/end before the time limit. ``interrupted``:
+    the run was stopped from outside (a signal) before it ended by itself; an unfinished run
+    then says "interrupted", not "time limit".
     """
     time_s = series.time_s
     uav_pos_m = series.uav_position_ned_m
@@ -162,7 +165,10 @@ def evaluate(
     reasons = []
     if stall_reason:
         reasons.append(stall_reason)
-    if not finished and not stall_reason:
+    if not finished and not stall_reason and interrupted:
+        t_end = float(time_s[-1]) if time_s.size else 0.0
+        reasons.append(f"interrupted at t = {t_end:.1f} s, before the goal")
+    elif not finished and not stall_reason:
         reasons.append(f"time limit {criteria.time_limit_s:g} s reached before the goal")
     elif goal_dist > criteria.goal_radius_m:
         reasons.append(f"payload ended {goal_dist:.2f} m from the goal "

@@ -16,15 +16,41 @@ from mavlink_fleet.contract import HOST, heartbeat, mavlink
 
 class TlogWriter:
     """A .tlog (pymavlink's format: 8-byte big-endian wall time in microseconds, then the raw
-    packet) of everything a link sends and receives."""
+    packet) of everything a link sends and receives.
 
-    def __init__(self, path: str) -> None:
+    Buffered, and flushed to the file every ``flush_every_s`` of wall time by a background
+    thread and on ``close``: a process killed at any moment (``kill -9``) loses at most the
+    last ``flush_every_s``. The default, 0.05 s, is under 1 s of simulated time even in
+    lockstep as fast as the host allows (10-17x here). Each record is one write to the buffer,
+    so a flush never splits one."""
+
+    def __init__(self, path: str, *, flush_every_s: float = 0.05) -> None:
+        if not flush_every_s > 0:
+            raise ValueError(f"flush_every_s = {flush_every_s} must be > 0")
         self._f = open(path, "ab", buffering=1 << 16)  # noqa: SIM115
+        self.flush_every_s = flush_every_s
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_loop, name="tlog-flush",
+                                         daemon=True)
+        self._flusher.start()
+
+    def _flush_loop(self) -> None:
+        while not self._stop.wait(self.flush_every_s):
+            try:
+                self._f.flush()  # the buffered file holds its own lock against write()
+            except ValueError:  # closed meanwhile
+                return
 
     def write(self, packet: bytes) -> None:
         self._f.write(struct.pack(">Q", int(time.time() * 1e6)) + packet)
 
+    def flush(self) -> None:
+        self._f.flush()
+
     def close(self) -> None:
+        self._stop.set()
+        if self._flusher.is_alive() and self._flusher is not threading.current_thread():
+            self._flusher.join()
         self._f.close()
 
 

@@ -86,6 +86,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     speed = math.inf if args.lockstep else args.speed
     if args.free_running and math.isinf(speed):
         raise ValueError("--free-running needs a finite --speed (it steps by the wall clock)")
+    code = None
     try:
         metrics = run_sitl(mission, out, speed=speed, free_running=args.free_running,
                            standin=args.autopilot_standin,
@@ -94,25 +95,35 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
                            log=lambda s: print(s, file=sys.stderr, flush=True))
     except SitlError as exc:
         print(f"slungload sitl: {exc}", file=sys.stderr)
-        return 1
+        metrics, code = exc.outcome_metrics(), 1
+    except KeyboardInterrupt:  # every process stopped; the ground station wrote what it could
+        path = out / "metrics.json"
+        metrics = json.loads(path.read_text()) if path.is_file() else {
+            "completed": False, "failure_reason": "interrupted before the flight",
+            "sim_time_s": None}
+        code = 130
     if args.json:
         _print_result(metrics, True)
     else:
         for line in outcome_lines(metrics, out):
             print(line, flush=True)
+    if code is not None:
+        return code
     return 0 if metrics["completed"] else 1
 
 
 def outcome_lines(metrics: dict, run_dir: Path) -> list[str]:
-    """The end of a flight in plain words: COMPLETED/FAILED with the figures that matter, the
-    run folder, how to replay it, and (free-running) the late motor commands."""
+    """The end of a flight in plain words: COMPLETED/FAILED with the figures that matter (or the
+    reason: a criterion, "interrupted", a process that died), the run folder, how to replay it,
+    and (free-running) the late motor commands."""
     if metrics["completed"]:
         head = (f"COMPLETED in {metrics['sim_time_s']:.1f} s: E_mean {metrics['e_mean_m']:.3f} m, "
                 f"E_max {metrics['e_max_m']:.2f} m, max tilt {metrics['max_tilt_deg']:.1f} deg, "
                 f"run folder {run_dir}")
     else:
-        head = (f"FAILED at t = {metrics['sim_time_s']:.1f} s: {metrics['failure_reason']}; "
-                f"run folder {run_dir}")
+        t = metrics.get("sim_time_s")
+        when = "" if t is None else f" at t = {t:.1f} s"
+        head = f"FAILED{when}: {metrics['failure_reason']}; run folder {run_dir}"
     lines = [head]
     stats = run_dir / "physics_stats.json"
     if stats.is_file():
@@ -123,6 +134,22 @@ def outcome_lines(metrics: dict, run_dir: Path) -> list[str]:
                          f"({100.0 * s['missed'] / total:.2f} %)")
     lines.append(f"replay: slungload replay {run_dir}")
     return lines
+
+
+def _cmd_soak(args: argparse.Namespace) -> int:
+    import time
+
+    from slungload.soak import soak_kill_gcs
+
+    out = Path(args.out) if args.out else Path("runs") / f"soak-{args.what}-{time.strftime('%Y%m%d-%H%M%S')}"
+    summary = soak_kill_gcs(args.runs, out, seed=args.seed,
+                            log=lambda s: print(s, file=sys.stderr, flush=True))
+    if args.json:
+        _print_result(summary, True)
+    else:
+        print(f"soak {args.what}: {summary['passed']}/{summary['runs']} runs passed; "
+              f"runs in {out}", flush=True)
+    return 0 if summary["passed"] == summary["runs"] else 1
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -186,6 +213,15 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--json", action="store_true", help="one JSON object on stdout")
     st.set_defaults(func=_cmd_sitl)
 
+    soak = sub.add_parser("soak", help="fault-injection soak: kill -9 the ground station at a "
+                                       "random time of N runs, check that no data is lost")
+    soak.add_argument("what", choices=["kill-gcs"])
+    soak.add_argument("--runs", type=int, default=20, help="how many runs (default 20)")
+    soak.add_argument("--seed", type=int, help="seed of the kill times")
+    soak.add_argument("--out", help="where the runs go (default runs/soak-WHAT-TIME)")
+    soak.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    soak.set_defaults(func=_cmd_soak)
+
     from slungload.sweep.cli import add_sweep_commands
 
     add_sweep_commands(sub)
@@ -208,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from slungload.processes.parent_watch import watch_parent
+
+    watch_parent()  # started by a launcher: die with it (SLUNGLOAD_PARENT_PID)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -11,6 +11,13 @@ Each line has ``event`` (a name), ``wall_unix_s`` (the host's clock, s since the
     progress       t_s (mission time), goal_distance_m, e_m (E now, (27)), speed (sim s per
                    wall s since the last progress line)
     mission_over   completed, reason (null when completed), t_s
+
+and the launcher's (``slungload sitl``, appended to the same file):
+
+    process_exit   process, pid, exit_code (or null), signal ("SIGKILL", or null), text
+                   ("killed by SIGKILL"), last_lines (its log's), t_s (mission time, or null):
+                   a process that died unexpectedly
+    interrupted    by, t_s: the launcher was stopped by a signal
 """
 
 from __future__ import annotations

@@ -12,6 +12,7 @@ from matplotlib.patches import Circle
 from common.frames import euler_from_quat
 from groundstation.metrics import min_pair_distance_m, tracking_errors_m
 from groundstation.run_series import RunSeries
+from slungload import atomic_file
 
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
            "tab:pink", "tab:gray")
@@ -137,8 +138,10 @@ def _subplots(*args, figsize: tuple[float, float], **kwargs):
 
 
 def _save(fig, path: Path) -> Path:
+    path = Path(path)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_file.replacing(path) as tmp:  # a figure is whole or absent, never truncated
+        fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
     return path
 
 

@@ -1,4 +1,5 @@
-"""A run folder: metrics.json, timeseries.npz, the resolved mission.toml, figures (PNG)."""
+"""A run folder: metrics.json, timeseries.npz, the resolved mission.toml, figures (PNG); each file
+written whole or not at all (``atomic_file``), the data before the figures."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.run_series import RunSeries
+from slungload import atomic_file
 from slungload.figures import draw_run
 from slungload.mission import Mission, mission_to_toml
 
@@ -29,13 +31,14 @@ def write_run(out_dir: Path, mission: Mission, metrics: dict, series: RunSeries,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     meta = run_meta(mission)
-    (out / "mission.toml").write_text(mission_to_toml(mission))
-    np.savez_compressed(out / "timeseries.npz", **series.to_arrays(),
-                        **{f"meta_{k}": np.asarray(v) for k, v in meta.items()})
+    atomic_file.write_text(out / "mission.toml", mission_to_toml(mission))
+    with atomic_file.replacing(out / "timeseries.npz") as tmp:
+        np.savez_compressed(tmp, **series.to_arrays(),
+                            **{f"meta_{k}": np.asarray(v) for k, v in meta.items()})
     doc = dict(metrics)
     if extra:
         doc["extra"] = extra
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
+    atomic_file.write_text(out / "metrics.json", json.dumps(doc, indent=2) + "\n")
     draw_run(series, meta, out)
     if mission.planner is not None:
         draw_beta_study(mission, out / "beta_study.png")

@@ -1,7 +1,13 @@
 """``slungload sitl``: start the physics, M onboard processes and the ground station (and the web
 view) on 127.0.0.1, fly the mission, print the metrics, write the run folder, and stop every
-process it started on completion, on Ctrl-C, or when any of them dies (saying which, with its
-last log lines)."""
+process it started on completion, on Ctrl-C, or when any of them dies.
+
+Supervision: a child that dies unexpectedly is reported by name, pid, exit code or signal and
+its last log lines, on the terminal and as a ``process_exit`` event in the run's events.jsonl,
+and the run FAILED with that reason (in metrics.json too, when the ground station wrote one).
+Stopping gives every child ``STOP_GRACE_S`` after SIGTERM to end (the ground station writes its
+run folder) before SIGKILL; and every child dies with the launcher, even by ``kill -9``
+(``processes/parent_watch``)."""
 
 from __future__ import annotations
 
@@ -16,9 +22,28 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mavlink_fleet import contract
-from slungload.event_log import EventTail, names_text
+from slungload import atomic_file
+from slungload.event_log import EventLog, EventTail, names_text
 from slungload.mission import Mission, mission_to_toml
 from slungload.processes.commands import clock_text
+from slungload.processes.parent_watch import child_env
+
+# SIGTERM to SIGKILL. The ground station writes its run folder on SIGTERM: measured on this
+# 2-core host (paper-obstacles, stopped at t = 70 s of 80, the other processes stopping
+# beside it, other test runs on the host) it took 2.8-? s, most of it the figures
+# (the beta study re-plans the path twice); 3 s cut wire_tensions.png and what came after.
+STOP_GRACE_S = 20.0
+TAIL_LINES = 12
+
+
+def exit_text(code: int) -> str:
+    """A Popen return code in words: "exited with code 3", "killed by SIGKILL"."""
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exited with code {code}"
 
 
 @dataclass
@@ -28,29 +53,58 @@ class Child:
     log_path: Path
     essential: bool = True  # its death ends the run
 
-    def tail(self, n: int = 12) -> str:
+    def last_lines(self, n: int = TAIL_LINES) -> list[str]:
         try:
-            lines = self.log_path.read_text(errors="replace").splitlines()
+            return self.log_path.read_text(errors="replace").splitlines()[-n:]
         except OSError:
-            return ""
-        return "\n".join("    " + ln for ln in lines[-n:])
+            return []
+
+    def tail(self, n: int = TAIL_LINES) -> str:
+        return "\n".join("    " + ln for ln in self.last_lines(n))
+
+    def died_text(self) -> str:
+        """"onboard 2 (pid 4242) died: killed by SIGKILL"."""
+        return f"{self.name} (pid {self.proc.pid}) died: {exit_text(self.proc.returncode)}"
 
 
 class SitlError(RuntimeError):
-    pass
+    """The run failed because a process died (``reason``: one line; ``str()`` adds its last
+    log lines). ``metrics``: what the ground station wrote, with this reason (None if it wrote
+    nothing); ``sim_time_s``: the mission time when it happened, as far as the event log
+    tells (None before the mission clock ran)."""
+
+    def __init__(self, reason: str, *, details: str = "", metrics: dict | None = None,
+                 sim_time_s: float | None = None) -> None:
+        super().__init__(reason + (f"; its last lines:\n{details}" if details else ""))
+        self.reason = reason
+        self.metrics = metrics
+        self.sim_time_s = sim_time_s
+
+    def outcome_metrics(self) -> dict:
+        """The metrics object of the failed run (a minimal one if the ground station wrote
+        none): completed false, the failure reason, the mission time."""
+        if self.metrics is not None:
+            return self.metrics
+        when = "" if self.sim_time_s is None else (
+            f" (the event log's last mission time: t = {self.sim_time_s:.1f} s)")
+        return {"completed": False, "failure_reason": self.reason + when, "sim_time_s": None}
 
 
 def _spawn(name: str, argv: list[str], log_dir: Path, *, essential: bool = True) -> Child:
     log_path = log_dir / f"{name.replace(' ', '_')}.log"
     f = open(log_path, "w")  # noqa: SIM115 - handed to the child, closed with it
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # the child dies with this process, even by kill -9 (parent_watch: PR_SET_PDEATHSIG, which
+    # fires when the *thread* that started the child ends: call this from the main thread)
+    env = child_env(dict(os.environ, PYTHONUNBUFFERED="1"))
     proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", *argv], stdout=f,
                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                             start_new_session=True)  # Ctrl-C reaches us only; we stop them
+    f.close()  # the child has its own copy
     return Child(name, proc, log_path, essential)
 
 
-def _stop_all(children: list[Child], grace_s: float = 3.0) -> None:
+def _stop_all(children: list[Child], grace_s: float = STOP_GRACE_S) -> None:
+    """SIGTERM to every child still running, SIGKILL to any still running ``grace_s`` later."""
     for c in children:
         if c.proc.poll() is None:
             try:
@@ -111,10 +165,19 @@ class StoryTeller:
         self.launched = launched_unix_s
         self.log = log
         self._last_wait = 0.0
+        self._t0_sim_s: float | None = None  # the simulation time of way-point 0
+        self.mission_time_s: float | None = None  # the newest the event log tells
 
     def poll(self) -> None:
         for ev in self.tail.new():
             kind = ev.get("event")
+            if kind == "first_waypoint":
+                self._t0_sim_s = ev.get("time_s")
+            if kind == "progress":
+                self.mission_time_s = ev.get("t_s")
+            elif ev.get("sim_s") is not None and self._t0_sim_s is not None:
+                self.mission_time_s = max(self.mission_time_s or 0.0,
+                                          ev["sim_s"] - self._t0_sim_s)
             if kind == "waiting" and time.monotonic() - self._last_wait >= 2.0:
                 self._last_wait = time.monotonic()
                 self.log(f"sitl: waiting for {names_text(ev.get('for') or [])}")
@@ -153,13 +216,15 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
     log_dir = out_dir / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
     mission_file = out_dir / "mission.toml"
-    mission_file.write_text(mission_to_toml(mission))
+    atomic_file.write_text(mission_file, mission_to_toml(mission))
     precompile(mission, log)
     common = ["--mission", str(mission_file), "--port-offset", str(port_offset)]
     ports = contract.Ports.shifted(port_offset)
     children: list[Child] = []
     story = StoryTeller(out_dir / "events.jsonl", speed=speed, free_running=free_running,
                         launched_unix_s=launched, log=log)
+    supervisor = EventLog(out_dir / "events.jsonl")  # the launcher's events, beside the GCS's
+    died: Child | None = None
     try:
         phys = ["physics", *common, "--stats", str(out_dir / "physics_stats.json")]
         phys += ["--lockstep"] if math.isinf(speed) else ["--speed", repr(speed)]
@@ -188,27 +253,97 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
             log(f"sitl: web view on http://127.0.0.1:{web_port}")
         ground = _spawn("gcs", gcs, log_dir)
         children.append(ground)
-        (out_dir / "pids.json").write_text(json.dumps({c.name: c.proc.pid for c in children}))
+        atomic_file.write_text(out_dir / "pids.json",
+                               json.dumps({c.name: c.proc.pid for c in children}))
         log(f"sitl: {len(children)} processes started ({clock_text(speed, free_running=free_running)}); "
             f"logs in {log_dir}")
-        while True:
-            story.poll()
-            code = ground.proc.poll()
-            if code is not None:
-                if code != 0:
-                    raise SitlError(f"the ground station exited with code {code}:\n"
-                                    f"{ground.tail()}")
-                break
-            for c in children:
-                # exit code 0: it ended its part of the mission (an onboard, disarmed)
-                if c is not ground and c.essential and c.proc.poll() not in (None, 0):
-                    raise SitlError(f"{c.name} (pid {c.proc.pid}) died with code "
-                                    f"{c.proc.returncode}; its last lines:\n{c.tail()}")
-            time.sleep(0.1)
+        died = _supervise(children, ground, story, supervisor, log)
+    except KeyboardInterrupt:
+        story.poll()
+        supervisor.write("interrupted", sim_s=None, t_s=story.mission_time_s,
+                         by="the launcher got SIGINT or SIGTERM")
+        log(f"sitl: interrupted: stopping the {len(children)} processes (up to "
+            f"{STOP_GRACE_S:g} s for the ground station to write {out_dir})")
+        raise
     finally:
-        _stop_all(children)
+        with _signals_held(log):
+            _stop_all(children)
+        supervisor.close()
     story.poll()
     metrics_path = out_dir / "metrics.json"
-    if not metrics_path.is_file():
-        raise SitlError(f"the ground station wrote no metrics:\n{ground.tail()}")
-    return json.loads(metrics_path.read_text())
+    metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else None
+    if died is not None:
+        reason = died.died_text()
+        if metrics is not None:  # the ground station's metrics, with the reason first
+            metrics = dict(metrics, completed=False,
+                           failure_reason="; ".join(filter(None, (reason,
+                                                                  metrics["failure_reason"]))),
+                           process_exit=_exit_fields(died))
+            atomic_file.write_text(metrics_path, json.dumps(metrics, indent=2) + "\n")
+        raise SitlError(reason, details=died.tail(), metrics=metrics,
+                        sim_time_s=story.mission_time_s)
+    if metrics is None:
+        raise SitlError("the ground station wrote no metrics", details=ground.tail(),
+                        sim_time_s=story.mission_time_s)
+    return metrics
+
+
+def _exit_fields(c: Child) -> dict:
+    code = c.proc.returncode
+    return {"process": c.name, "pid": c.proc.pid, "exit_code": code if code >= 0 else None,
+            "signal": signal.Signals(-code).name if code < 0 and -code in signal.valid_signals()
+            else None, "text": exit_text(code)}
+
+
+def _supervise(children: list[Child], ground: Child, story: StoryTeller, supervisor,
+               log) -> Child | None:
+    """Follow the run until the ground station ends (None) or an essential child dies (that
+    child, reported). A non-essential child (the web view) that dies is reported, and the run
+    goes on."""
+    reported: set[str] = set()
+    while True:
+        story.poll()
+        code = ground.proc.poll()
+        if code == 0:
+            return None
+        for c in children:  # the ground station last: a death it followed comes first
+            if c.name in reported or c.proc.poll() is None:
+                continue
+            # exit code 0: it ended its part of the mission (an onboard, disarmed)
+            if c.proc.returncode == 0 and c is not ground:
+                continue
+            reported.add(c.name)
+            lines = c.last_lines()
+            supervisor.write("process_exit", sim_s=None, t_s=story.mission_time_s,
+                             last_lines=lines, **_exit_fields(c))
+            if c.essential:
+                log(f"sitl: {c.died_text()}; its last lines:\n{c.tail()}")
+                return c
+            log(f"sitl: {c.died_text()} (the flight goes on without it); its last lines:\n"
+                f"{c.tail()}")
+        time.sleep(0.1)
+
+
+class _signals_held:
+    """SIGINT and SIGTERM only logged while the children are being stopped: a second Ctrl-C
+    does not cut the ground station's time to write its run folder (a kill -9 still ends
+    everything: the children die with the launcher)."""
+
+    def __init__(self, log) -> None:
+        self.log = log
+        self._saved: dict[int, object] = {}
+
+    def __enter__(self):
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._saved[sig] = signal.signal(sig, self._note)
+        return self
+
+    def _note(self, signum, frame) -> None:  # noqa: ARG002
+        self.log(f"sitl: {signal.Signals(signum).name}: already stopping, please wait")
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)

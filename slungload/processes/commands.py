@@ -14,13 +14,27 @@ from pathlib import Path
 
 from mavlink_fleet import contract, transport
 from mavlink_fleet.contract import mavlink
+from slungload import atomic_file
 
 
 def _stop_on_sigterm() -> None:
+    """SIGTERM (and SIGINT) stop the process as Ctrl-C does, once: the first raises
+    KeyboardInterrupt, any later one is only logged, so that a second signal (the launcher's
+    SIGTERM, then its death's) cannot break off the writing of the run folder half-way. What
+    bounds the writing is the launcher's SIGKILL, or the parent watch's deadline."""
+    stopping = False
+
     def _raise(signum, frame):  # noqa: ARG001
+        nonlocal stopping
+        if stopping:
+            print(f"[{os.getpid()}] {signal.Signals(signum).name} again: already stopping",
+                  file=sys.stderr, flush=True)
+            return
+        stopping = True
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _raise)
+    signal.signal(signal.SIGINT, _raise)
 
 
 def _throughput_scheduling() -> bool:
@@ -122,7 +136,7 @@ def main_physics(args) -> int:
             doc["standin"] = [{"flavour": ap.flavour, "custom_mode": ap.custom_mode_now,
                                "armed": ap.s.armed, "setpoints": ap.setpoints,
                                "mode_changes": ap.mode_changes} for ap in node.standin]
-        Path(args.stats).write_text(json.dumps(doc))
+        atomic_file.write_text(Path(args.stats), json.dumps(doc))
     return 0
 
 
@@ -207,12 +221,21 @@ def main_gcs(args) -> int:
     events = EventLog(out / "events.jsonl" if out is not None else None)
     gs = GroundStation(mission, link, forward=forward, events=events)
     log(f"{mission.name}: listening on {link.port}, forwarding to {forward}")
+    interrupted = False
     try:
         gs.start()
         gs.fly()
     except KeyboardInterrupt:
+        interrupted = not gs.over  # over: the mission had ended, the disarm was cut short
         log("interrupted: writing what was flown")
-    metrics, series = gs.metrics()
+    if interrupted and not gs.rec.series(gs.t0).time_s.size:  # nothing flown to measure
+        log("interrupted before any telemetry: no run folder")
+        events.write("mission_over", sim_s=None, completed=False,
+                     reason="interrupted before the flight", t_s=0.0)
+        link.close()
+        events.close()
+        return 0
+    metrics, series = gs.metrics(interrupted=interrupted)
     doc = metrics.as_dict()
     events.write("mission_over", sim_s=gs.sim_time_s, completed=doc["completed"],
                  reason=doc["failure_reason"], t_s=doc["sim_time_s"])
@@ -220,8 +243,9 @@ def main_gcs(args) -> int:
     gs.final_state = "completed" if doc["completed"] else "failed"
     gs._status(force=True)
     if out is not None:
+        began = time.perf_counter()
         write_run(out, mission, doc, series)
-        log(f"run folder: {out}")
+        log(f"run folder: {out} (written in {time.perf_counter() - began:.1f} s)")
     link.close()
     events.close()
     if args.json:

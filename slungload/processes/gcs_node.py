@@ -310,7 +310,7 @@ class GroundStation:
                 i, contract.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                 0, 0, 0, 0, 0, 0, 0), i)
 
-    def metrics(self) -> tuple[RunMetrics, RunSeries]:
+    def metrics(self, *, interrupted: bool = False) -> tuple[RunMetrics, RunSeries]:
         series = self.rec.series(self.t0, self.outer)
         m = self.mission
         metrics = evaluate(
@@ -321,7 +321,7 @@ class GroundStation:
             criteria=m.completion, finished=self.judge.finished,
             stall_reason=self.judge.stall_reason,
             mpc_soft_steps=self.mpc_soft, mpc_fallback_steps=self.mpc_fallback,
-            wall_time_s=time.perf_counter() - self.wall0)
+            wall_time_s=time.perf_counter() - self.wall0, interrupted=interrupted)
         return metrics, series
 
 
