@@ -166,8 +166,7 @@ def evaluate(
     if stall_reason:
         reasons.append(stall_reason)
     if not finished and not stall_reason and interrupted:
-        t_end = float(time_s[-1]) if time_s.size else 0.0
-        reasons.append(f"interrupted at t = {t_end:.1f} s, before the goal")
+        reasons.append("interrupted before the goal")  # the time is sim_time_s
     elif not finished and not stall_reason:
         reasons.append(f"time limit {criteria.time_limit_s:g} s reached before the goal")
     elif goal_dist > criteria.goal_radius_m:

@@ -28,11 +28,13 @@ from slungload.mission import Mission, mission_to_toml
 from slungload.processes.commands import clock_text
 from slungload.processes.parent_watch import child_env
 
-# SIGTERM to SIGKILL. The ground station writes its run folder on SIGTERM: measured on this
-# 2-core host (paper-obstacles, stopped at t = 70 s of 80, the other processes stopping
-# beside it, other test runs on the host) it took 2.8-? s, most of it the figures
-# (the beta study re-plans the path twice); 3 s cut wire_tensions.png and what came after.
-STOP_GRACE_S = 20.0
+# SIGTERM to SIGKILL. The ground station writes its run folder on SIGTERM. Measured on this
+# 2-core host (paper-obstacles, launcher interrupted at t = 40 and 70 s of 80, the other
+# processes stopping beside it, other engineers' test runs on the host, load 9-12): write_run
+# took 3.1-6.9 s and the ground station ended 4.3-9.4 s after the SIGTERM (2.2 s for write_run
+# alone on a less busy moment: the six figures ~1.8 s, the beta study 0.5 s). The old 3 s cut
+# wire_tensions.png and what came after; 30 s is three times the worst seen.
+STOP_GRACE_S = 30.0
 TAIL_LINES = 12
 
 
@@ -103,21 +105,31 @@ def _spawn(name: str, argv: list[str], log_dir: Path, *, essential: bool = True)
     return Child(name, proc, log_path, essential)
 
 
-def _stop_all(children: list[Child], grace_s: float = STOP_GRACE_S) -> None:
-    """SIGTERM to every child still running, SIGKILL to any still running ``grace_s`` later."""
+def _stop_all(children: list[Child], grace_s: float = STOP_GRACE_S, log=None) -> None:
+    """SIGTERM to every child still running, SIGKILL to any still running ``grace_s`` later;
+    says (``log``) which took more than a second to end, and which had to be killed."""
+    began = time.monotonic()
+    stopping = []
     for c in children:
         if c.proc.poll() is None:
             try:
                 c.proc.send_signal(signal.SIGTERM)
+                stopping.append(c)
             except ProcessLookupError:
                 pass
-    deadline = time.monotonic() + grace_s
-    for c in children:
+    deadline = began + grace_s
+    slow = []
+    for c in stopping:
         while c.proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.02)
         if c.proc.poll() is None:
             c.proc.kill()
             c.proc.wait()
+            slow.append(f"{c.name} killed after {grace_s:g} s")
+        elif (took := time.monotonic() - began) > 1.0:
+            slow.append(f"{c.name} {took:.1f} s")
+    if log is not None and slow:
+        log(f"sitl: stopped after SIGTERM: {', '.join(slow)}")
 
 
 def precompile(mission: Mission, log=print) -> float:
@@ -267,7 +279,7 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
         raise
     finally:
         with _signals_held(log):
-            _stop_all(children)
+            _stop_all(children, log=log)
         supervisor.close()
     story.poll()
     metrics_path = out_dir / "metrics.json"
@@ -316,8 +328,8 @@ def _supervise(children: list[Child], ground: Child, story: StoryTeller, supervi
             lines = c.last_lines()
             supervisor.write("process_exit", sim_s=None, t_s=story.mission_time_s,
                              last_lines=lines, **_exit_fields(c))
-            if c.essential:
-                log(f"sitl: {c.died_text()}; its last lines:\n{c.tail()}")
+            if c.essential:  # its last lines come with the SitlError
+                log(f"sitl: {c.died_text()}: stopping the others")
                 return c
             log(f"sitl: {c.died_text()} (the flight goes on without it); its last lines:\n"
                 f"{c.tail()}")

@@ -26,7 +26,7 @@ import threading
 
 ENV = "SLUNGLOAD_PARENT_PID"
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
-PARENT_GONE_GRACE_S = 4  # whole seconds (signal.alarm): a child's time to finish its files
+PARENT_GONE_GRACE_S = 3  # whole seconds (signal.alarm): a child's time to finish its files
 POLL_S = 0.2  # how often the watchdog looks at its parent
 
 

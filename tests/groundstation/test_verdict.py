@@ -70,6 +70,9 @@ def _broken(kind: str) -> dict:
         series.wire_tension_n[300, 3] = 31.0
     elif kind == "time limit":
         s["finished"] = False
+    elif kind == "interrupted":  # stopped by a signal: not the time limit's words
+        s["finished"] = False
+        s["interrupted"] = True
     elif kind == "goal":  # the run ends with the payload 2 m short
         series.payload_position_ned_m[-1, :2] = GOAL - [2.0, 0.0]
     elif kind == "stall":
@@ -84,6 +87,7 @@ def _broken(kind: str) -> dict:
     ("zone", "a UAV entered a no-fly zone at t=2.0 s (clearance -5.30 m)"),
     ("tension", "wire tension 31.0 N over 30 N"),
     ("time limit", "time limit 300 s reached before the goal"),
+    ("interrupted", "interrupted before the goal"),
     ("goal", "payload ended 2.00 m from the goal (limit 1 m)"),
     ("stall", "planner stalled in a local minimum at t=40.0 s, 11.8 m from the goal"),
 ])
