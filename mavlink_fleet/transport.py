@@ -20,11 +20,12 @@ class TlogWriter:
 
     Buffered, and flushed to the file every ``flush_every_s`` of wall time by a background
     thread and on ``close``: a process killed at any moment (``kill -9``) loses at most the
-    last ``flush_every_s``. The default, 0.05 s, is under 1 s of simulated time even in
-    lockstep as fast as the host allows (10-17x here). Each record is one write to the buffer,
-    so a flush never splits one."""
+    last ``flush_every_s``. The default, 0.02 s, is well under 1 s of simulated time even in
+    lockstep as fast as the host allows (10-17x here: 0.34 s at most; with 0.05 s a 20-run
+    kill soak lost up to 0.56 s). Each record is one write to the buffer, so a flush never
+    splits one."""
 
-    def __init__(self, path: str, *, flush_every_s: float = 0.05) -> None:
+    def __init__(self, path: str, *, flush_every_s: float = 0.02) -> None:
         if not flush_every_s > 0:
             raise ValueError(f"flush_every_s = {flush_every_s} must be > 0")
         self._f = open(path, "ab", buffering=1 << 16)  # noqa: SIM115

@@ -99,7 +99,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # every process stopped; the ground station wrote what it could
         path = out / "metrics.json"
         metrics = json.loads(path.read_text()) if path.is_file() else {
-            "completed": False, "failure_reason": "interrupted before the flight",
+            "completed": False, "failure_reason": "interrupted (no metrics were written)",
             "sim_time_s": None}
         code = 130
     if args.json:

@@ -96,7 +96,8 @@ def _spawn(name: str, argv: list[str], log_dir: Path, *, essential: bool = True)
     log_path = log_dir / f"{name.replace(' ', '_')}.log"
     f = open(log_path, "w")  # noqa: SIM115 - handed to the child, closed with it
     # the child dies with this process, even by kill -9 (parent_watch: PR_SET_PDEATHSIG, which
-    # fires when the *thread* that started the child ends: call this from the main thread)
+    # fires when the *thread* that started the child ends: spawn from the thread that
+    # supervises the children to their end, as run_sitl does, never from a short-lived helper)
     env = child_env(dict(os.environ, PYTHONUNBUFFERED="1"))
     proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", *argv], stdout=f,
                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,

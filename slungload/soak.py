@@ -18,7 +18,7 @@ the ground station (``kill -9``, by pid) at a random moment of the flight, then 
 
 The kill moment: a mission time drawn uniformly in ``KILL_WINDOW_S`` (inside the ~80 s flight
 of paper-obstacles), and the kill is sent as soon as the forwarded telemetry reaches it; the
-GCS's flushes (every 0.05 s of wall time) are not in step with that, so the kill falls at a
+GCS's flushes (every 0.02 s of wall time) are not in step with that, so the kill falls at a
 random point of the flush cycle. Seeded (``--seed``): the same mission times again.
 """
 
@@ -272,6 +272,10 @@ def kill_gcs_run(run: int, run_dir: Path, kill_mission_time_s: float) -> KillRun
     return res
 
 
+def _fmt(value: float | None, digits: int = 3) -> str:
+    return "?" if value is None else f"{value:.{digits}f}"
+
+
 def _median_worst(values: list[float]) -> dict:
     values = [v for v in values if v is not None and math.isfinite(v)]
     if not values:
@@ -299,12 +303,11 @@ def soak_kill_gcs(runs: int, out_dir: Path, *, seed: int | None = None, log=prin
         with open(out_dir / "soak.jsonl", "a") as f:  # each run's findings, as they come
             f.write(json.dumps(asdict(r)) + "\n")
         results.append(r)
-        loss = "?" if r.sim_loss_s is None else f"{r.sim_loss_s:.3f}"
-        wall = "?" if r.wall_loss_s is None else f"{r.wall_loss_s:.3f}"
         log(f"soak kill-gcs: run {k}/{runs}: {'ok' if r.passed else 'FAILED'}: killed at "
-            f"t_sim = {r.killed_at_sim_s}, tlog to {r.tlog_last_sim_s} ({r.tlog_packets} "
-            f"packets): {loss} s simulated, {wall} s wall lost; {len(r.files_complete)} files "
-            f"complete, {len(r.files_broken)} broken; {r.wall_s:.0f} s"
+            f"t_sim = {_fmt(r.killed_at_sim_s, 2)} s, tlog to {_fmt(r.tlog_last_sim_s, 2)} s "
+            f"({r.tlog_packets} packets): {_fmt(r.sim_loss_s)} s simulated, "
+            f"{_fmt(r.wall_loss_s)} s wall lost; {len(r.files_complete)} files complete, "
+            f"{len(r.files_broken)} broken; {r.wall_s:.0f} s"
             + "".join(f"\n    {p}" for p in r.problems))
     summary = {
         "runs": runs, "seed": seed, "passed": sum(r.passed for r in results),
@@ -314,8 +317,8 @@ def soak_kill_gcs(runs: int, out_dir: Path, *, seed: int | None = None, log=prin
         "results": [asdict(r) for r in results],
     }
     sl, wl = summary["sim_loss_s"], summary["wall_loss_s"]
-    fmt = lambda v: "?" if v is None else f"{v:.3f}"  # noqa: E731
     log(f"soak kill-gcs: {summary['passed']}/{runs} runs passed; tlog loss: simulated median "
-        f"{fmt(sl['median'])} s, worst {fmt(sl['worst'])} s; wall median {fmt(wl['median'])} "
-        f"s, worst {fmt(wl['worst'])} s (allowed {MAX_LOSS_S:g} s simulated)")
+        f"{_fmt(sl['median'])} s, worst {_fmt(sl['worst'])} s; wall median "
+        f"{_fmt(wl['median'])} s, worst {_fmt(wl['worst'])} s (allowed {MAX_LOSS_S:g} s "
+        "simulated)")
     return summary
