@@ -481,7 +481,7 @@ class GroundStation:
             while time.monotonic() < wait_end and any(i not in self.disarmed for i in todo):
                 self._pump(0.05)
 
-    def metrics(self) -> tuple[RunMetrics, RunSeries]:
+    def metrics(self, *, interrupted: bool = False) -> tuple[RunMetrics, RunSeries]:
         series = self.rec.series(self.t0, self.outer)
         m = self.mission
         metrics = evaluate(
@@ -492,7 +492,7 @@ class GroundStation:
             criteria=m.completion, finished=self.judge.finished,
             stall_reason=self.abort_reason or self.judge.stall_reason,
             mpc_soft_steps=self.mpc_soft, mpc_fallback_steps=self.mpc_fallback,
-            wall_time_s=time.perf_counter() - self.wall0)
+            wall_time_s=time.perf_counter() - self.wall0, interrupted=interrupted)
         return metrics, series
 
 
