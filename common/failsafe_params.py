@@ -46,3 +46,9 @@ class FailsafeParams:
         check_range("failsafe.command_hold_s", self.command_hold_s, 0.0, 600.0)
         check_range("failsafe.lockstep_wait_s", self.lockstep_wait_s, 0.5, 600.0)
         check_range("failsafe.rejoin_window_s", self.rejoin_window_s, 0.0, 3600.0)
+        if self.lockstep_wait_s <= self.heartbeat_timeout_s:
+            # the ground station must have paused the others (it declares the onboard lost
+            # after heartbeat_timeout_s) before the clock runs on without that UAV
+            raise ValueError(
+                f"failsafe.lockstep_wait_s = {self.lockstep_wait_s:g} must be > "
+                f"failsafe.heartbeat_timeout_s = {self.heartbeat_timeout_s:g}")

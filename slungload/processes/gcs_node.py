@@ -159,7 +159,6 @@ class GroundStation:
                                       process=f"onboard {beat.system}")
                     log(f"onboard {beat.system} restarted: re-sending its window, ARM and "
                         "MISSION_START")
-                    self._pause(f"onboard {beat.system} restarted")
             case events.Heartbeat(system=contract.SYS_PAYLOAD) as beat:
                 self._process_state(PHYSICS, beat.system_status)
                 self.physics_ready = self.physics_ready or beat.ready
@@ -170,6 +169,9 @@ class GroundStation:
                         and ack.result == mavlink.MAV_RESULT_ACCEPTED):
                     self.started.add(ack.system)
                     if self.rejoining.pop(ack.system, None) is not None:
+                        # started: it flies (its next HEARTBEAT, up to 1 s of wall time away,
+                        # would say so too late for a paused mission in a fast lockstep)
+                        self._process_state(f"onboard {ack.system}", mavlink.MAV_STATE_ACTIVE)
                         self.events.write("rejoined", sim_s=self.sim_time_s,
                                           process=f"onboard {ack.system}")
                         log(f"onboard {ack.system} rejoined at t = "
@@ -295,11 +297,11 @@ class GroundStation:
                     self._command(i, mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 0.0)
             return
         # the fleet is whole: the way-point clock moves on by the pause, index k_p (where the
-        # reference stood) a little ahead of now; every onboard gets the window from there
+        # reference stood) two outer steps ahead of now (the window reaches every onboard
+        # before it is due; the others hold until then); every onboard gets the window
         dt = self.mission.mpc.dt_s
         k_p = self._next_k
-        self.wp_t0 = ((np.floor(self.sim_time_s / dt)
-                       + round(self.mission.flight.start_ahead_s / dt)) * dt - k_p * dt)
+        self.wp_t0 = (np.floor(self.sim_time_s / dt) + 2) * dt - k_p * dt
         for k in range(k_p, k_p + self.mission.mpc.horizon):
             self._send_waypoint(self.source.at(k), forward=k == k_p + self.mission.mpc.horizon - 1)
         for i in range(1, self.m + 1):

@@ -92,3 +92,17 @@ def test_unknown_mission_and_bad_toml():
         parse_mission("[world\nn_uavs = 4", "x.toml")
     with pytest.raises(MissionError, match="derived"):
         parse_mission(BASE.replace("[formation]", "[formation]\nn_uavs = 3"), "x.toml")
+
+
+def test_a_lockstep_wait_shorter_than_the_heartbeat_timeout_is_refused():
+    """The GCS pauses the others once it declares an onboard lost; the physics must not let
+    the clock run on without that UAV before then."""
+    import pytest
+
+    from common.failsafe_params import FailsafeParams
+
+    with pytest.raises(ValueError, match=r"failsafe.lockstep_wait_s = 3 must be > "
+                                         r"failsafe.heartbeat_timeout_s = 5"):
+        FailsafeParams(lockstep_wait_s=3.0)
+    with pytest.raises(ValueError, match=r"failsafe.heartbeat_timeout_s = 0.1 is out of range"):
+        FailsafeParams(heartbeat_timeout_s=0.1)

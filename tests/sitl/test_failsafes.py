@@ -188,10 +188,9 @@ def test_gcs_killed_the_formation_holds_its_slots_then_lands_together(fleet_fact
 
 @pytest.mark.slow
 def test_onboard_killed_and_restarted_rejoins_and_the_mission_completes(fleet_factory):
-    """Restarted 3 s after the crash: the ground station pauses the mission (the others hold)
-    while onboard 1 is lost, re-arms and re-starts it, and goes on from where the reference
-    stood (whether or not the physics' failsafe flew UAV 1 meanwhile: a restart on a busy
-    host takes 5-15 s, the lockstep wait 10 s)."""
+    """Restarted 3 s after the crash: the ground station re-arms and re-starts it and it
+    rejoins (lockstep: the clock waited for it; a restart slower than the heartbeat time-out
+    pauses the mission, the others holding, until the fleet is whole again)."""
     fleet = fleet_factory()
     fleet.start_all()
     fleet.wait_mission_time(20.0)
@@ -205,15 +204,16 @@ def test_onboard_killed_and_restarted_rejoins_and_the_mission_completes(fleet_fa
           f"{metrics['e_mean_m']:.3f} m, E_max {metrics['e_max_m']:.3f} m, max tilt "
           f"{metrics['max_tilt_deg']:.1f} deg")
     assert "rejoined" in kinds
-    assert kinds.index("mission_paused") < kinds.index("rejoined") < kinds.index(
-        "mission_continued")
+    if "mission_paused" in kinds:  # a slow restart (a busy host): paused, then on again
+        assert kinds.index("mission_paused") < kinds.index("rejoined") < kinds.index(
+            "mission_continued")
     assert metrics["completed"] is True, metrics["failure_reason"]
 
 
 @pytest.mark.slow
 def test_onboard_killed_for_good_the_physics_lands_its_uav_and_the_run_ends_saying_why(
         fleet_factory):
-    fleet = fleet_factory(lockstep_wait_s=3.0, rejoin_window_s=20.0)
+    fleet = fleet_factory(lockstep_wait_s=6.0, rejoin_window_s=20.0)
     fleet.start_all()
     fleet.wait_mission_time(20.0)
     fleet.kill("onboard_1")
@@ -226,6 +226,7 @@ def test_onboard_killed_for_good_the_physics_lands_its_uav_and_the_run_ends_sayi
     assert "UAV 1: no command for t = " in physics and "dropped from lockstep" in physics
     for i in (2, 3, 4):  # the others held (the mission paused), then their own failsafe
         assert "mission paused by the ground station" in fleet.log(f"onboard_{i}")
+    assert metrics["min_uav_separation_m"] > 0.6  # UAV 1 came down beside them, not onto them
     # the physics flies UAV 1 down, upright: its attitude after the drop stays within 30 deg
     landed_alt = load_mission("paper-obstacles").failsafe.land_altitude_m
     fleet.kill("gcs") if fleet.procs["gcs"].poll() is None else None
