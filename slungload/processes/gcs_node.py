@@ -133,6 +133,7 @@ class GroundStation:
         self.disarmed: set[int] = set()
         self.physics_lost = False
         self.abort_reason: str | None = None  # the mission ended for want of a peer
+        self.end_ms: int | None = None  # simulation time (ms) of the mission's last instant
 
     # -- plumbing -----------------------------------------------------------------------------
     def _send(self, msg, i: int) -> None:
@@ -143,6 +144,9 @@ class GroundStation:
         peer = _peer_of(ev)
         if peer is not None:
             self.liveness.heard(peer, time.monotonic())
+        if (isinstance(ev, TELEMETRY) and self.end_ms is not None
+                and ev.time_ms > self.end_ms):
+            return  # after the mission's last instant (the disarm being acknowledged)
         match ev:
             case events.Heartbeat(component=contract.COMP_ONBOARD) as beat:
                 self.onboard[beat.system] = self._last_addr  # a restarted onboard: its new one
@@ -432,6 +436,7 @@ class GroundStation:
                           np.array([self._latest_uav.get(i, np.full(2, np.nan))
                                     for i in range(self.m)]))
         if self.judge.over(k, k * self.mission.mpc.dt_s, p[:2]):
+            self.end_ms = int(round(t * 1e3))
             self.over = True
             return
         newest = self.source.next()
@@ -496,6 +501,10 @@ class GroundStation:
             mpc_soft_steps=self.mpc_soft, mpc_fallback_steps=self.mpc_fallback,
             wall_time_s=time.perf_counter() - self.wall0, interrupted=interrupted)
         return metrics, series
+
+
+TELEMETRY = (events.PayloadPosition, events.VehiclePosition, events.VehicleAttitude,
+             events.WireTension)
 
 
 def _peer_of(ev) -> str | None:

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
 from pathlib import Path
+
+from waiting import wait_until
 
 from mavlink_fleet import transport
 
@@ -40,3 +43,19 @@ def alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"  # after "pid (comm)"
     except OSError:
         return False
+
+
+def wait_flying(out: Path, proc: subprocess.Popen, timeout_s: float) -> dict:
+    """The fleet's pids (the launcher's pids.json) once `slungload sitl` writing to ``out``
+    flies: the UAVs started and the physics' clock running. Fails at once if the launcher
+    ended."""
+    def flying():
+        assert proc.poll() is None, proc.communicate()
+        gcs_log = out / "logs" / "gcs.log"
+        return ((out / "pids.json").is_file() and gcs_log.is_file()
+                and "armed and started" in gcs_log.read_text()
+                and any(e["event"] == "process_state" and e.get("process") == "physics"
+                        and e.get("state") == "active" for e in events(out)))
+
+    wait_until(flying, timeout_s, "the fleet never started flying", poll_s=0.2)
+    return json.loads((out / "pids.json").read_text())

@@ -12,8 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from sitl_helpers import events, free_offset
-from waiting import wait_until
+from sitl_helpers import free_offset, wait_flying
 
 from slungload.mission import load_mission
 from slungload.runner import run_mission
@@ -88,14 +87,7 @@ def test_loss_and_latency_on_the_gcs_onboard_links_reach_the_gcs_and_every_onboa
                              "--link-peers", "gcs-onboard"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        def flying():
-            assert proc.poll() is None, proc.communicate()
-            gcs_log = out / "logs" / "gcs.log"
-            return (gcs_log.is_file() and "armed and started" in gcs_log.read_text()
-                    and any(e["event"] == "process_state" and e.get("process") == "physics"
-                            and e.get("state") == "active" for e in events(out)))
-
-        wait_until(flying, READY_S, "the fleet never started flying", poll_s=0.2)
+        wait_flying(out, proc, READY_S)
     finally:
         proc.send_signal(signal.SIGINT)  # the launcher stops every process; each logs its shaper
         _, err = proc.communicate(timeout=STOP_S)

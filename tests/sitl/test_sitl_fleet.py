@@ -14,7 +14,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
-from sitl_helpers import alive, events, free_offset  # noqa: E402
+from sitl_helpers import alive, free_offset, wait_flying  # noqa: E402
 from waiting import wait_until  # noqa: E402
 
 from mavlink_fleet import contract  # noqa: E402
@@ -128,23 +128,10 @@ def _start_fleet(out: Path) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_flying(out: Path, proc: subprocess.Popen, timeout_s: float = READY_S) -> dict:
-    """The fleet's pids once the UAVs are started and the physics' clock runs."""
-    def flying():
-        assert proc.poll() is None, proc.communicate()
-        gcs_log = out / "logs" / "gcs.log"
-        return (gcs_log.is_file() and "armed and started" in gcs_log.read_text()
-                and any(e["event"] == "process_state" and e.get("process") == "physics"
-                        and e.get("state") == "active" for e in events(out)))
-
-    wait_until(flying, timeout_s, "the fleet never started flying", poll_s=0.2)
-    return json.loads((out / "pids.json").read_text())
-
-
 def test_killing_an_onboard_ends_the_fleet_naming_it(tmp_path: Path):
     out = tmp_path / "kill"
     proc = _start_fleet(out)
-    pids = _wait_flying(out, proc)
+    pids = wait_flying(out, proc, READY_S)
     os.kill(pids["onboard 2"], signal.SIGKILL)
     _, err = proc.communicate(timeout=STOP_S)
     assert proc.returncode != 0
@@ -155,7 +142,7 @@ def test_killing_an_onboard_ends_the_fleet_naming_it(tmp_path: Path):
 def test_ctrl_c_stops_every_process(tmp_path: Path):
     out = tmp_path / "int"
     proc = _start_fleet(out)
-    pids = _wait_flying(out, proc)
+    pids = wait_flying(out, proc, READY_S)
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=STOP_S)
     assert proc.returncode == 130

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
-from sitl_helpers import alive, events, free_offset
+from sitl_helpers import alive, events, free_offset, wait_flying
 from waiting import wait_until
 
 from slungload.soak import check_run_folder
@@ -45,18 +45,6 @@ def _start(out: Path, *, web: bool = False) -> subprocess.Popen:
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _flying(out: Path, proc: subprocess.Popen) -> dict:
-    """The fleet's pids once it flies: the ground station has logged its first progress event
-    (mission time 0, after the start)."""
-    def flown():
-        assert proc.poll() is None, proc.communicate()
-        return (out / "pids.json").is_file() and any(e["event"] == "progress"
-                                                       for e in events(out))
-
-    wait_until(flown, READY_S, "the fleet never started flying", poll_s=0.2)
-    return json.loads((out / "pids.json").read_text())
-
-
 def _outcome(stdout: str) -> str:
     return next(ln for ln in stdout.splitlines() if ln.startswith(("FAILED", "COMPLETED")))
 
@@ -69,7 +57,7 @@ def _whole(out: Path) -> dict[str, str]:
 def test_kill_9_of_the_launcher_leaves_no_child_after_5_s(tmp_path: Path):
     out = tmp_path / "orphans"
     proc = _start(out, web=True)
-    pids = _flying(out, proc)
+    pids = wait_flying(out, proc, READY_S)
     assert set(pids) == {"physics", "onboard 1", "onboard 2", "onboard 3", "onboard 4", "web",
                          "gcs"}
     assert all(alive(p) for p in pids.values())
@@ -86,7 +74,7 @@ def test_kill_9_of_the_launcher_leaves_no_child_after_5_s(tmp_path: Path):
 def test_a_dead_onboard_is_reported_by_name_exit_and_last_lines(tmp_path: Path):
     out = tmp_path / "dead"
     proc = _start(out)
-    pids = _flying(out, proc)
+    pids = wait_flying(out, proc, READY_S)
     os.kill(pids["onboard 2"], signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=STOP_S)
     assert proc.returncode == 1
@@ -109,7 +97,7 @@ def test_a_dead_onboard_is_reported_by_name_exit_and_last_lines(tmp_path: Path):
 def test_an_interrupted_launcher_says_interrupted_and_writes_everything(tmp_path: Path):
     out = tmp_path / "int"
     proc = _start(out)
-    pids = _flying(out, proc)
+    pids = wait_flying(out, proc, READY_S)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=STOP_S)
     assert proc.returncode == 130, stderr[-2000:]
@@ -126,7 +114,7 @@ def test_an_interrupted_launcher_says_interrupted_and_writes_everything(tmp_path
 def test_a_ground_station_stopped_by_sigterm_says_interrupted(tmp_path: Path):
     out = tmp_path / "term"
     proc = _start(out)
-    pids = _flying(out, proc)
+    pids = wait_flying(out, proc, READY_S)
     os.kill(pids["gcs"], signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=STOP_S)
     assert proc.returncode == 1, stderr[-2000:]  # the run did not complete
