@@ -156,7 +156,7 @@ class ControlLoop:
                               self._window(i, t))
         return ControlStep(tick, v_ref, acc, cmd, results)
 
-    def hold(self, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray, rate: np.ndarray,
+    def zero_reference_commands(self, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray, rate: np.ndarray,
              ) -> np.ndarray:
         """Motor commands that hold the UAVs where they are (zero velocity reference): before
         the mission's first instant."""

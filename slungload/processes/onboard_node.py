@@ -268,7 +268,7 @@ class OnboardNode:
             if self.autopilot is not None:
                 self._setpoint(t, s, np.zeros(2), np.zeros(2))
             else:
-                self._motors(t, self.control.hold(*state))
+                self._motors(t, self.control.zero_reference_commands(*state))
             return
         tick = self.control.tick_of(t)
         self._failsafe_step(t, tick)
