@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 
 import numpy as np
 
@@ -34,6 +35,7 @@ PROGRESS_EVERY_S = 10.0  # a progress line every this much mission time
 WAYPOINT_REPEATS = 3
 COMMAND_RETRY_S = 0.5  # an unacknowledged command (ARM, MISSION_START, disarm) is re-sent
 DISARM_TIMEOUT_S = 5.0  # the end of the mission: disarm acknowledgements waited for this long
+BEFORE_START_SAMPLES = 2000  # payload samples kept from before the start (~10 s at 200 Hz)
 PHYSICS = "physics"
 STATE_NAMES = {mavlink.MAV_STATE_BOOT: "boot", mavlink.MAV_STATE_STANDBY: "standby",
                mavlink.MAV_STATE_ACTIVE: "active"}
@@ -124,7 +126,10 @@ class GroundStation:
         self.final_state: str | None = None
         self._last_status = 0.0
         self._latest_uav: dict[int, np.ndarray] = {}
-        self._before_start: tuple[float, np.ndarray] | None = None
+        # payload samples heard before the start, in arrival order: the clock may pass
+        # instant 0 (and more) during the ARM / MISSION_START handshake, and each instant is
+        # then sampled by the first of these at or after it, as it would have been live
+        self._before_start: deque[tuple[float, np.ndarray]] = deque(maxlen=BEFORE_START_SAMPLES)
         self.wall0 = time.perf_counter()
         # liveness of the physics and the onboards (wall clock), and the GCS's own heartbeat
         self.liveness = Liveness(mission.failsafe.heartbeat_timeout_s)
@@ -410,18 +415,18 @@ class GroundStation:
                                    "did not accept MISSION_START")
         self.flying = True
         log(f"all {self.m} UAVs armed and started")
-        if self._before_start is not None:  # the clock may have stood at instant 0
-            self._on_payload(*self._before_start)
+        while self._before_start:  # the clock may have stood at (or passed) instant 0
+            self._on_payload(*self._before_start.popleft())
 
     def _on_payload(self, t: float, p: np.ndarray) -> None:
         """Each outer instant t0 + k dt: sample the metrics, plan and stream index k + N (the
         onboards need it at the next instant: a step ahead, a running clock never finds a
         window short, and in lockstep no onboard waits for the planner). The first sample at or
         after the instant stands for it: in lockstep that is the sample at the instant (the
-        telemetry comes in order on every outer instant); free-running, one a few ms late. The newest
-        sample before the start is kept for instant 0."""
+        telemetry comes in order on every outer instant); free-running, one a few ms late. Samples
+        heard before the start are kept and replayed at the start by the same rule."""
         if not self.flying:
-            self._before_start = (t, p)
+            self._before_start.append((t, p))
         self.sim_time_s = max(self.sim_time_s, t)
         dt = self.mission.mpc.dt_s
         while (self.flying and not self.over

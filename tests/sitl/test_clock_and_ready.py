@@ -8,12 +8,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -23,7 +25,8 @@ from waiting import wait_until  # noqa: E402
 
 from slungload.cli import outcome_lines  # noqa: E402
 from slungload.event_log import EventLog, EventTail, names_text  # noqa: E402
-from slungload.mission import load_mission  # noqa: E402
+from slungload.mission import load_mission, mission_to_toml  # noqa: E402
+from slungload.run_folder import load_series  # noqa: E402
 from slungload.runner import run_mission  # noqa: E402
 from slungload.sitl import StoryTeller  # noqa: E402
 
@@ -86,8 +89,13 @@ def test_no_waypoint_before_every_onboard_is_ready(tmp_path: Path):
     """Onboard 3 is started once the ground station waits for it alone (the physics and the
     other onboards ready: a condition, not a guess at compile times on a busy host) and says
     ready 3 s after it boots: it is heard booting, the ground station waits for it, and no
-    way-point (nor ARM) goes to any UAV before it is ready."""
-    mission = "paper-obstacles"
+    way-point (nor ARM) goes to any UAV before it is ready. The mission starts at once
+    (``flight.start_ahead_s = 0``): the lockstep clock runs on during the ARM / MISSION_START
+    handshake, past instant 0, and each outer instant is still sampled at the instant."""
+    spec = load_mission("paper-obstacles")
+    spec = dataclasses.replace(spec, flight=dataclasses.replace(spec.flight, start_ahead_s=0.0))
+    mission = str(tmp_path / "mission.toml")
+    Path(mission).write_text(mission_to_toml(spec))
     off = ["--port-offset", str(free_offset())]
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -123,6 +131,11 @@ def test_no_waypoint_before_every_onboard_is_ready(tmp_path: Path):
             f.close()
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["completed"] is True, metrics["failure_reason"]
+    series, _ = load_series(tmp_path)
+    k = np.arange(len(series.outer_time_s))
+    # lockstep telemetry comes on every outer instant: each instant is sampled at itself
+    assert np.allclose(series.outer_time_s, k * spec.mpc.dt_s, atol=1e-6), \
+        series.outer_time_s[:5]
     tlog = tmp_path / "flight.tlog"
 
     def beat(i, status):
