@@ -19,6 +19,10 @@ class FailsafeParams:
     # for this long is lost (5 missed beats at 1 Hz: a cold start on a busy host stalls a
     # process for seconds, and 3 s once took a live physics for dead)
     heartbeat_timeout_s: float = 5.0
+    # wall clock: the physics' state stream (100 Hz flying; re-sent every 0.2 s while the
+    # lockstep clock waits, every 1 s while paused) silent this long: the physics is lost, the
+    # onboards (which have nothing to fly) exit and the ground station ends the run
+    state_timeout_s: float = 3.0
     # onboard, GCS lost: hold the formation slot, then after this much more wall time land
     gcs_loss_land_s: float = 60.0
     # landing: descent rate, and the UAV altitude it ends at (4 m: the payload ~0.7 m above the
@@ -39,6 +43,7 @@ class FailsafeParams:
 
     def __post_init__(self) -> None:
         check_range("failsafe.heartbeat_timeout_s", self.heartbeat_timeout_s, 0.5, 60.0)
+        check_range("failsafe.state_timeout_s", self.state_timeout_s, 0.2, 60.0)
         check_range("failsafe.gcs_loss_land_s", self.gcs_loss_land_s, 0.0, 3600.0)
         check_range("failsafe.land_speed_m_s", self.land_speed_m_s, 0.05, 3.0)
         check_range("failsafe.land_altitude_m", self.land_altitude_m, 0.0, 300.0)

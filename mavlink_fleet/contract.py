@@ -198,15 +198,34 @@ def odometry(mav: mavlink.MAVLink, s: VehicleTruth,
 _ODOMETRY_STATE = LAYOUTS["ODOMETRY"].span("x", "yawspeed")
 
 
-def parse_odometry(msg) -> VehicleTruth:
-    """The truth in an ODOMETRY (FRD velocity into NED, the float32 quaternion re-normalised)."""
+def _odometry_values(msg) -> np.ndarray:
+    """(13,) as on the wire: position NED, quaternion, velocity FRD, body rates FRD."""
     values = getattr(msg, "wire_values", None)  # parsed by mavlink_fleet.codec: read the run at once
     if values is not None:
-        state = np.array(values[_ODOMETRY_STATE])
-    else:  # parsed by pymavlink
-        state = np.array([msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz,
-                          msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
-    s = odometry_to_ned(state)
+        return np.array(values[_ODOMETRY_STATE])
+    return np.array([msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz,  # parsed by pymavlink
+                     msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+
+
+def parse_odometry(msg) -> VehicleTruth:
+    """The truth in an ODOMETRY (FRD velocity into NED, the float32 quaternion re-normalised)."""
+    s = odometry_to_ned(_odometry_values(msg))
+    return VehicleTruth(msg.time_usec * 1e-6, s[0:3], s[3:6], s[6:10], s[10:13])
+
+
+QUAT_NORM_TOL = 0.02  # |q|^2 of a state worth flying on is 1 within this (float32 carries 1e-7)
+
+
+def parse_plausible_odometry(msg) -> VehicleTruth | None:
+    """The truth in an ODOMETRY, or None where it is not a state worth flying on: a value not
+    finite, or a quaternion off unit norm (|q|^2 - 1 beyond QUAT_NORM_TOL, judged on the wire
+    before it is re-normalised: a corrupt or forged state, never into the integrators)."""
+    values = _odometry_values(msg)
+    if not np.isfinite(values).all():
+        return None
+    if abs(float(np.dot(values[3:7], values[3:7])) - 1.0) > QUAT_NORM_TOL:
+        return None
+    s = odometry_to_ned(values)
     return VehicleTruth(msg.time_usec * 1e-6, s[0:3], s[3:6], s[6:10], s[10:13])
 
 

@@ -18,10 +18,12 @@ class PeerChange:
 
 class Liveness:
     """Peers by name ("gcs", "physics", "onboard 3"). A peer is lost once it has been heard and
-    then stayed silent for ``timeout_s``; ``changes(now)`` reports each declaration once."""
+    then stayed silent for its time-out (``timeouts_s`` by name, else ``timeout_s``);
+    ``changes(now)`` reports each declaration once."""
 
-    def __init__(self, timeout_s: float) -> None:
+    def __init__(self, timeout_s: float, timeouts_s: dict[str, float] | None = None) -> None:
         self.timeout_s = timeout_s
+        self.timeouts_s = dict(timeouts_s or {})
         self._last: dict[str, float] = {}
         self._lost: set[str] = set()
         self._pending: list[PeerChange] = []
@@ -36,7 +38,8 @@ class Liveness:
         """The peers declared lost since the last call (and those heard again)."""
         out, self._pending = self._pending, []
         for peer, last in self._last.items():
-            if peer not in self._lost and now_s - last > self.timeout_s:
+            if peer not in self._lost and now_s - last > self.timeouts_s.get(peer,
+                                                                             self.timeout_s):
                 self._lost.add(peer)
                 out.append(PeerChange(peer, True, now_s - last))
         return out

@@ -33,6 +33,10 @@ PROGRESS_EVERY_S = 10.0  # a progress line every this much mission time
 # every outer instant the newest way-point and the ones before it, this many in all: a lost
 # datagram is made good by the next instant's, before the onboard needs it
 WAYPOINT_REPEATS = 3
+# ... and again after this much wall time without an instant: a lockstep clock stands while an
+# onboard waits for a lost way-point, so no instant comes to carry its repeat (it waited 10 s,
+# until the physics dropped the UAV from lockstep, with 20 % loss)
+WAYPOINT_RESEND_S = 0.25
 COMMAND_RETRY_S = 0.5  # an unacknowledged command (ARM, MISSION_START, disarm) is re-sent
 DISARM_TIMEOUT_S = 5.0  # the end of the mission: disarm acknowledgements waited for this long
 BEFORE_START_SAMPLES = 2000  # payload samples kept from before the start (~10 s at 200 Hz)
@@ -119,6 +123,9 @@ class GroundStation:
         self.mpc_fallback = 0
         self.sim_time_s = 0.0
         self._next_k = 0
+        self.waypoint_resends = 0
+        self._newest_wp: int | None = None  # index of the newest way-point streamed
+        self._wp_sent_at = 0.0  # wall clock (monotonic) of the last streaming
         self.judge = MissionJudge(mission, self.source)
         self.over = False
         self.flying = False
@@ -132,7 +139,8 @@ class GroundStation:
         self._before_start: deque[tuple[float, np.ndarray]] = deque(maxlen=BEFORE_START_SAMPLES)
         self.wall0 = time.perf_counter()
         # liveness of the physics and the onboards (wall clock), and the GCS's own heartbeat
-        self.liveness = Liveness(mission.failsafe.heartbeat_timeout_s)
+        self.liveness = Liveness(mission.failsafe.heartbeat_timeout_s,
+                                 {PHYSICS: mission.failsafe.state_timeout_s})
         self._last_beat = -1.0
         self.rejoining: dict[int, float] = {}  # onboard -> wall time of the last (re)send
         self.disarmed: set[int] = set()
@@ -291,6 +299,26 @@ class GroundStation:
         self.events.write("mission_paused", sim_s=self.sim_time_s, reason=why)
         log(f"mission paused at t = {self.sim_time_s - self.t0:.1f} s: {why}; the others hold")
 
+    def _streamed(self, newest_index: int) -> None:
+        self._newest_wp = newest_index
+        self._wp_sent_at = time.monotonic()
+
+    def _repeat_before(self, newest_index: int) -> None:
+        for back in range(1, WAYPOINT_REPEATS):  # again, the ones before it: loss made good
+            if newest_index - back >= 0:
+                self._send_waypoint(self.source.at(newest_index - back), forward=False)
+
+    def _resend_newest(self) -> None:
+        """The newest way-points again once WAYPOINT_RESEND_S of wall time passed without an
+        instant (the clock stands, or runs slower than one instant per WAYPOINT_RESEND_S)."""
+        if (self._newest_wp is None or self.paused or self.over
+                or time.monotonic() - self._wp_sent_at < WAYPOINT_RESEND_S):
+            return
+        self._send_waypoint(self.source.at(self._newest_wp), forward=False)
+        self._repeat_before(self._newest_wp)
+        self._streamed(self._newest_wp)
+        self.waypoint_resends += 1
+
     def _hold_or_continue(self) -> None:
         if not self.paused:
             return
@@ -399,6 +427,7 @@ class GroundStation:
         while len(self.started) < self.m:
             for wp in initial:
                 self._send_waypoint(wp)
+            self._streamed(initial[-1].index)
             for i in range(1, self.m + 1):
                 if i not in self.started:
                     self._send(self.link.mav.command_long_encode(
@@ -446,9 +475,8 @@ class GroundStation:
             return
         newest = self.source.next()
         self._send_waypoint(newest)
-        for back in range(1, WAYPOINT_REPEATS):  # again, the ones before it: loss made good
-            if newest.index - back >= 0:
-                self._send_waypoint(self.source.at(newest.index - back), forward=False)
+        self._repeat_before(newest.index)
+        self._streamed(newest.index)
         every = max(1, round(PROGRESS_EVERY_S / self.mission.mpc.dt_s))
         if k % every == 0:
             self._report_progress(t - self.t0, p[:2], ref.load_ne_m)
@@ -477,6 +505,7 @@ class GroundStation:
             self._rejoin()
             self._abort_for_lost_onboards()
             self._hold_or_continue()
+            self._resend_newest()
         if self.abort_reason is not None:
             log(f"mission aborted: {self.abort_reason}")
             return  # no disarm: the fleet's failsafes take over (hold, then land)

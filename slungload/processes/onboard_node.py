@@ -79,7 +79,8 @@ class OnboardNode:
         # liveness of the ground station (its HEARTBEAT, its way-points) and of the physics
         # (the state stream), on the wall clock; the GCS-loss failsafe on the flight's clock
         self.failsafe_params = failsafe or FailsafeParams()
-        self.liveness = Liveness(self.failsafe_params.heartbeat_timeout_s)
+        self.liveness = Liveness(self.failsafe_params.heartbeat_timeout_s,
+                                 {"physics": self.failsafe_params.state_timeout_s})
         self.failsafe = GcsLossFailsafe(self.failsafe_params, altitude_m)
         self.physics_lost = False
         self.bad_states = 0  # states refused: not finite, or not a unit quaternion
@@ -117,8 +118,8 @@ class OnboardNode:
         kind = msg.get_type()
         if kind == "ODOMETRY":
             if msg.get_srcSystem() == self.id:
-                s = contract.parse_odometry(msg)
-                if not _plausible(s):
+                s = contract.parse_plausible_odometry(msg)
+                if s is None:
                     self.bad_states += 1  # never into the integrators
                     return None
                 self.liveness.heard("physics", time.monotonic())
@@ -374,20 +375,13 @@ def warm_up_inner_path(inner: InnerLoopBank, altitude_m: float, uav_id: int = 1)
     truth = contract.VehicleTruth(0.0, np.array([0.0, 0.0, -altitude_m]), np.zeros(3),
                               np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
     (msg,) = codec.parse_datagram(contract.odometry(mav, truth).pack(mav))
-    s = contract.parse_odometry(msg)
+    s = contract.parse_plausible_odometry(msg)
+    assert s is not None
     cmd = copy.deepcopy(inner).step(
         s.position_ned_m.reshape(1, 3), s.velocity_ned_m_s.reshape(1, 3),
         s.quat_wxyz.reshape(1, 4), s.rate_frd_rad_s.reshape(1, 3), np.zeros((1, 2)),
         np.zeros((1, 2)), np.array([altitude_m]), np.zeros(1))
     codec.parse_datagram(contract.actuators(mav, 0.0, cmd[0]).pack(mav))
-
-
-def _plausible(s: contract.VehicleTruth) -> bool:
-    """A state worth flying on: finite, and its quaternion a unit one (to 1 %)."""
-    values = (s.position_ned_m, s.velocity_ned_m_s, s.quat_wxyz, s.rate_frd_rad_s)
-    if not (np.isfinite(s.time_s) and all(np.all(np.isfinite(v)) for v in values)):
-        return False
-    return abs(float(np.dot(s.quat_wxyz, s.quat_wxyz)) - 1.0) < 0.02
 
 
 def log(uav_id: int, text: str) -> None:

@@ -56,12 +56,13 @@ def rig():
     tx = transport.Link(0, src_system=1, src_component=contract.COMP_AUTOPILOT)
     rx = contract.mavlink.MAVLink(None)
 
-    def send_state(t: float) -> None:
-        """Send the state of time t; return once it waits in the onboard's socket (loopback
-        UDP is handed over by the kernel, on a busy host not always before send returns).
-        Only the test thread reads that socket, so its queue grows by exactly this datagram."""
-        truth = contract.VehicleTruth(t, np.array([0.0, 0.0, -10.0]), np.zeros(3),
-                                  np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+    def send_state(t: float, truth: contract.VehicleTruth | None = None) -> None:
+        """Send the state of time t (hover at 10 m, or ``truth``); return once it waits in the
+        onboard's socket (loopback UDP is handed over by the kernel, on a busy host not always
+        before send returns). Only the test thread reads that socket, so its queue grows by
+        exactly this datagram."""
+        truth = truth or contract.VehicleTruth(t, np.array([0.0, 0.0, -10.0]), np.zeros(3),
+                                               np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
         before = _rx_queue_bytes(link.port)
         tx.send(contract.odometry(tx.mav, truth), ("127.0.0.1", link.port))
         if before is None:  # no /proc/net/udp: wait until the socket is readable at least
@@ -169,3 +170,31 @@ def test_free_running_onboard_answers_states_while_its_mpc_solves(rig):
     assert node.worker.wait(WAIT_S)
     assert node.outer.ramp[0] == pytest.approx(0.5)  # the new ramp starts at its instant
     assert [r.time_s for r in node.worker.results()][-1] == pytest.approx(0.5)
+
+
+def test_nan_and_non_unit_states_are_refused_counted_and_never_reach_the_integrators(rig):
+    """States with NaN velocity, an infinite position, a quaternion of norm 2 or a NaN body rate
+    are dropped at the socket and counted; the valid state after them is flown, its motor
+    commands and the inner loop's integrators finite; a refused state gets no answer."""
+    node, send_state, step_newest, commands, poll_newest = rig
+    send_state(0.0)
+    step_newest()
+    assert commands(1) == pytest.approx([0.0])
+    hover = dict(position_ned_m=np.array([0.0, 0.0, -10.0]), velocity_ned_m_s=np.zeros(3),
+                 quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]), rate_frd_rad_s=np.zeros(3))
+    bad = [dict(hover, velocity_ned_m_s=np.array([np.nan, 0.0, 0.0])),
+           dict(hover, position_ned_m=np.array([0.0, np.inf, -10.0])),
+           dict(hover, quat_wxyz=np.array([2.0, 0.0, 0.0, 0.0])),
+           dict(hover, rate_frd_rad_s=np.array([0.0, 0.0, np.nan]))]
+    for j, fields in enumerate(bad):  # stamped later than the good one: still never taken
+        send_state(0.5 + j, contract.VehicleTruth(0.5 + j, **fields))
+    send_state(0.01)
+    s = poll_newest()
+    assert s.time_s == pytest.approx(0.01)
+    assert node.bad_states == len(bad)
+    node._step(s)
+    assert node.worker.wait(WAIT_S)
+    assert commands(1) == pytest.approx([0.01])  # the good one answered, no bad one
+    inner = node.control.inner
+    assert np.isfinite(inner.vel_int).all() and np.isfinite(inner.alt_int).all()
+    assert np.isfinite(node._last_cmd).all()
