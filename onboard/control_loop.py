@@ -15,6 +15,13 @@ evaluates the velocity-reference ramp at the same instants bit for bit:
                                                               ``onboard.flight_controller``)
         inner loop (velocity PIDs, attitude, altitude, mixer) -> motor commands (n, 4)
 
+A UAV told to hold a point (``hold_position``: the ground station lost, or the mission paused)
+flies a position hold instead of the ramp, as an autopilot's position controller does
+(ArduPilot's PSC_POSXY_P = 1, PX4's MPC_XY_P ~ 1): V_ref = K (hold - p), at most
+HOLD_SPEED_M_S, reached from the velocity it had with at most HOLD_DECEL_M_S2 (the MPC's
+R = 180 I2 brakes gently: 1.1 m past the point from cruise speed); its MPC goes on solving for
+a window of N copies of the point, so its state is current when the hold ends.
+
 In line (``background=False``: lockstep SITL, the in-process runner) the outer step runs at its
 tick before that tick's command. In the background (free-running SITL, a real autopilot: the
 clock does not wait for the solver) the tick is answered with the ramp as it stands and the
@@ -35,6 +42,10 @@ from onboard.mpc_params import MpcParams
 from onboard.outer_worker import OuterWorker
 from onboard.waypoint_buffer import WaypointBuffer
 
+HOLD_GAIN_1_S = 1.0  # position hold: m/s of V_ref per m from the held point
+HOLD_SPEED_M_S = 1.0  # ... at most this fast back to it
+HOLD_DECEL_M_S2 = 4.0  # V_ref slews at most this much per second (a tilt of ~22 degrees)
+
 
 @dataclass(frozen=True)
 class ControlStep:
@@ -43,7 +54,8 @@ class ControlStep:
 
     tick: int  # inner step index: t = tick * Delta t_inner
     velocity_ref_ne_m_s: np.ndarray  # (n, 2) V_ref at this tick
-    accel_ne_m_s2: np.ndarray  # (n, 2) u of the ramp in force (the inner loop's feed-forward)
+    accel_ne_m_s2: np.ndarray  # (n, 2) u of the ramp in force, or the hold's slew (the inner
+    # loop's feed-forward)
     motor_commands: np.ndarray | None  # (n, 4) normalised; None when asked for no inner loop
     outer: tuple[OuterResult, ...] = ()  # the outer steps solved in line at this tick
 
@@ -81,6 +93,8 @@ class ControlLoop:
         self.timers = LoopTimers()
         # failsafe: a UAV whose way-points stopped holds a point (its window is N copies of it)
         self._hold_ne: list[np.ndarray | None] = [None] * n
+        self._hold_v: list[np.ndarray | None] = [None] * n  # the hold's V_ref (slew state)
+        self._acc = np.zeros((n, 2))  # feed-forward out while a UAV holds
         # the ramps gathered as arrays (one inner step must not loop over n in Python)
         self._ramp_v0 = np.zeros((n, 2))
         self._ramp_acc = np.zeros((n, 2))
@@ -95,8 +109,10 @@ class ControlLoop:
         return self.buffers[i].put(time_s, ne_m)
 
     def hold_position(self, i: int, ne_m: np.ndarray | None) -> None:
-        """From the next outer step, UAV i (0-based) flies to and holds ne_m (its window is N
-        copies of it: the MPC holds it, within its tube); None: back to its way-points."""
+        """From the next tick UAV i (0-based) flies to and holds ne_m by the position hold (its
+        MPC window is N copies of it); None: back to its way-points and the MPC's ramp."""
+        if ne_m is None or self._hold_ne[i] is None:
+            self._hold_v[i] = None  # a new hold starts from the measured velocity
         self._hold_ne[i] = None if ne_m is None else np.array(ne_m, dtype=float).reshape(2)
 
     def holding(self, i: int) -> bool:
@@ -142,6 +158,8 @@ class ControlLoop:
             self.timers.outer_s += time.perf_counter() - t0
             self.last_outer_k = k
         v_ref, acc = self._reference(tick, refresh=due or self.workers is not None)
+        if any(h is not None for h in self._hold_ne):
+            acc = self._position_hold(pos, vel, v_ref, acc)
         cmd = None
         if motors:
             t0 = time.perf_counter()
@@ -186,6 +204,30 @@ class ControlLoop:
     @staticmethod
     def _measurement(i: int, pos, vel, quat, rate) -> VehicleMeasurement:
         return VehicleMeasurement(pos[i], vel[i], quat[i], rate[i])
+
+    def _position_hold(self, pos: np.ndarray, vel: np.ndarray, v_ref: np.ndarray,
+                       acc: np.ndarray) -> np.ndarray:
+        """Rows of the holding UAVs of v_ref (in place) and of the feed-forward (returned: the
+        ramp's own u is not to be overwritten) by the position hold law."""
+        np.copyto(self._acc, acc)
+        dv_max = HOLD_DECEL_M_S2 * self.inner_dt_s
+        for i, hold in enumerate(self._hold_ne):
+            if hold is None:
+                continue
+            if self._hold_v[i] is None:
+                self._hold_v[i] = np.array(vel[i, :2], dtype=float)
+            want = HOLD_GAIN_1_S * (hold - pos[i, :2])
+            speed = float(np.hypot(*want))
+            if speed > HOLD_SPEED_M_S:
+                want *= HOLD_SPEED_M_S / speed
+            dv = want - self._hold_v[i]
+            step = float(np.hypot(*dv))
+            if step > dv_max:
+                dv *= dv_max / step
+            self._hold_v[i] += dv
+            v_ref[i] = self._hold_v[i]
+            self._acc[i] = dv / self.inner_dt_s
+        return self._acc
 
     def _reference(self, tick: int, *, refresh: bool) -> tuple[np.ndarray, np.ndarray]:
         """(V_ref (n, 2), u (n, 2)) at tick by the integration rule, tau clamped to [0, Delta t]

@@ -23,14 +23,17 @@ class SoloRun:
     altitude_m: np.ndarray  # (T,) at the inner rate
     statuses: list
     outer: OuterLoop
+    hold_ne_m: np.ndarray | None = None  # where hold_at_s held it
 
 
 def fly_solo(path: Callable[[float], np.ndarray], duration_s: float, *, altitude_m: float = 10.0,
              start_ne_m=None, start_velocity_ne_m_s=(0.0, 0.0), mpc: MpcParams | None = None,
              inner: InnerLoopParams | None = None,
-             push: Callable[[float], np.ndarray] | None = None) -> SoloRun:
+             push: Callable[[float], np.ndarray] | None = None,
+             hold_at_s: float | None = None) -> SoloRun:
     """Fly one UAV (no payload) along way-points path(t) (NE, m) streamed every dt;
-    push(t) is an external force (3,) N NED on the UAV (a shove), held over each inner step."""
+    push(t) is an external force (3,) N NED on the UAV (a shove), held over each inner step;
+    from hold_at_s on it holds where it then is (``ControlLoop.hold_position``)."""
     mpc = mpc or MpcParams()
     inner = inner or InnerLoopParams(payload_share_kg=0.0)
     cfg = WorldConfig(n_uavs=1, has_payload=False)
@@ -49,6 +52,7 @@ def fly_solo(path: Callable[[float], np.ndarray], duration_s: float, *, altitude
     pos, vel, quat, rate = world.uav_views()
     ts, ps, rs, alts, statuses = [], [], [], [], []
     tick = 0
+    hold = None
     while (tick // control.n_inner) * mpc.dt_s < duration_s:
         t = tick * inner.dt_s
         if tick % control.n_inner == 0:  # an outer instant: the next way-point, the samples
@@ -60,10 +64,13 @@ def fly_solo(path: Callable[[float], np.ndarray], duration_s: float, *, altitude
             rs.append(path(t))
         if push is not None:
             world.external_force_ned_n[0] = push(t)
+        if hold is None and hold_at_s is not None and t >= hold_at_s - 1e-9:
+            hold = pos[0, :2].copy()
+            control.hold_position(0, hold)
         out = control.step(tick, pos, vel, quat, rate)
         statuses += [r.mpc.status for r in out.outer]
         world.step(out.motor_commands, inner.dt_s)
         alts.append(-pos[0, 2])
         tick += 1
     return SoloRun(np.array(ts), np.array(ps), np.array(rs), np.array(alts), statuses,
-                   control.outer[0])
+                   control.outer[0], hold)

@@ -59,3 +59,26 @@ def test_infeasible_start_is_flown_out_of_with_counted_soft_steps():
     # afterwards it converges and the hard problem is feasible again
     assert err[-10:].max() < 0.1
     assert all(s == MpcStatus.OPTIMAL for s in run.statuses[-10:])
+
+
+def test_a_hold_at_cruise_speed_stops_within_a_metre_and_settles_on_the_point():
+    """Cruising east at 2 m/s, told to hold where it is (the ground station lost): the position
+    hold brakes at most HOLD_DECEL_M_S2 (0.5 s from 2 m/s: 0.5 m, plus the inner loop's lag),
+    comes back and stays; its MPC solved on for the held window throughout."""
+    from onboard.control_loop import HOLD_DECEL_M_S2
+
+    start = np.array([20.0, 20.0])
+
+    def east(t: float) -> np.ndarray:
+        return start + np.array([0.0, _arc(t)])
+
+    run = fly_solo(east, 30.0, hold_at_s=12.0)
+    after = run.time_s >= 12.0
+    off = np.linalg.norm(run.position_ne_m[after] - run.hold_ne_m, axis=1)
+    stop_m = SPEED_M_S ** 2 / (2 * HOLD_DECEL_M_S2)
+    print(f"hold from {SPEED_M_S} m/s: worst {off.max():.3f} m past the point (braking alone "
+          f"{stop_m:.2f} m), {off[-1]:.4f} m after 18 s")
+    assert stop_m < off.max() < 1.0
+    assert off[run.time_s[after] >= 22.0].max() < 0.05
+    assert np.max(np.abs(run.altitude_m - 10.0)) < 0.1
+    assert len(run.statuses) == len(run.time_s)  # the MPC ran at every instant
