@@ -287,13 +287,22 @@ def main_onboard(args) -> int:
 
 def main_gcs(args) -> int:
     from slungload.event_log import EventLog
-    from slungload.processes.gcs_node import GroundStation, log
+    from slungload.processes.gcs_node import FirstHalf, GroundStation, log
     from slungload.run_folder import write_run
 
     _stop_on_sigterm()
     mission = _mission(args)
     ports = contract.Ports.shifted(args.port_offset)
     out = Path(args.out) if args.out else None
+    before = None
+    if args.resume:
+        if out is None:
+            raise SystemExit("slungload gcs: --resume needs --out RUN_FOLDER (the folder the "
+                             "ground station before it flew into)")
+        try:  # read before anything is appended to its tlog
+            before = FirstHalf.read(out, mission.world.n_uavs)
+        except ValueError as err:
+            raise SystemExit(f"slungload gcs: {err}") from None
     tlog = None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -307,7 +316,11 @@ def main_gcs(args) -> int:
     log(f"{mission.name}: listening on {link.port}, forwarding to {forward}")
     interrupted = False
     try:
-        gs.start()
+        if before is not None:
+            gs.replay(before)
+            gs.start_resumed()
+        else:
+            gs.start()
         gs.fly()
     except KeyboardInterrupt:
         interrupted = not gs.over  # over: the mission had ended, the disarm was cut short
@@ -394,6 +407,10 @@ def add_process_commands(sub) -> None:
                    help=f"forward telemetry to HOST:PORT (e.g. {contract.HOST}:"
                         f"{contract.PORT_GCS_FORWARD}); repeatable")
     g.add_argument("--out", help="write the run folder here")
+    g.add_argument("--resume", action="store_true",
+                   help="take over the unfinished mission of a ground station that flew into "
+                        "--out and died: its telemetry read back from the folder's tlog, the "
+                        "mission resumed from where the payload is; one run folder")
     g.add_argument("--json", action="store_true")
     g.add_argument("--port-offset", type=int, default=0)
     add_link_shaping_arguments(g)

@@ -12,9 +12,13 @@ every packet it receives to the GCS ports (QGroundControl, MAVProxy, the web vie
 
 from __future__ import annotations
 
+import json
+import math
 import sys
 import time
 from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -71,6 +75,10 @@ class FleetRecorder:
     def payload(self, t_ms: int, p: np.ndarray) -> None:
         self.load[t_ms] = p
 
+    def latest_payload_ne_m(self) -> np.ndarray:
+        """North, east of the newest payload sample (m)."""
+        return self.load[max(self.load)][:2].copy()
+
     def wire_tension(self, i: int, t_ms: int, value: float) -> None:
         self._row(self.tension, t_ms, (self.m,))[i] = value
 
@@ -91,6 +99,58 @@ class FleetRecorder:
             .reshape(-1, self.m),
             **(outer if outer is not None else OuterRecorder(self.m)).fields(),
         )
+
+
+@dataclass(frozen=True)
+class FirstHalf:
+    """What a resumed ground station takes over from the one before it: the mission's start
+    (simulation time of way-point 0), its pauses and continues (the event log's records, in
+    order) and the telemetry its tlog holds, as typed events in arrival order."""
+
+    t0_s: float
+    clock: tuple[dict, ...]
+    telemetry: tuple
+
+    @classmethod
+    def read(cls, run_dir: Path, n_uavs: int) -> FirstHalf:
+        """From run_dir's events.jsonl and flight.tlog; ValueError (naming the folder) where
+        no mission was started there, or it is over."""
+        run_dir = Path(run_dir)
+        path = run_dir / "events.jsonl"
+        if not path.is_file():
+            raise ValueError(f"--resume: {path} does not exist (no ground station flew there)")
+        evs = []
+        for line in path.read_text().splitlines():
+            try:
+                evs.append(json.loads(line))
+            except json.JSONDecodeError:  # a last line cut by the kill
+                continue
+        kinds = [e.get("event") for e in evs]
+        if "mission_over" in kinds:
+            raise ValueError(f"--resume: the mission in {run_dir} is over (events.jsonl says "
+                             "mission_over): nothing to resume")
+        starts = [e for e in evs if e.get("event") == "first_waypoint"]
+        if not starts:
+            raise ValueError(f"--resume: no mission was started in {run_dir} (no "
+                             "first_waypoint in events.jsonl)")
+        clock = tuple(e for e in evs if e.get("event") in ("mission_paused", "mission_continued")
+                      and e.get("sim_s") is not None)
+        from pymavlink import mavutil
+
+        telemetry = []
+        log_file = mavutil.mavlink_connection(str(run_dir / "flight.tlog"))
+        try:
+            while (msg := log_file.recv_match()) is not None:
+                if msg.get_srcSystem() == contract.SYS_GCS:
+                    continue  # what it sent
+                ev = events.decode(msg, n_uavs)
+                if isinstance(ev, (*TELEMETRY, events.MpcStatusReport)):
+                    telemetry.append(ev)
+        finally:
+            log_file.close()
+        if not any(isinstance(ev, events.PayloadPosition) for ev in telemetry):
+            raise ValueError(f"--resume: {run_dir / 'flight.tlog'} holds no telemetry")
+        return cls(float(starts[-1]["time_s"]), clock, tuple(telemetry))
 
 
 class GroundStation:
@@ -138,6 +198,8 @@ class GroundStation:
         # then sampled by the first of these at or after it, as it would have been live
         self._before_start: deque[tuple[float, np.ndarray]] = deque(maxlen=BEFORE_START_SAMPLES)
         self.wall0 = time.perf_counter()
+        self._replaying = False  # resume: the first ground station's tlog being read back
+        self._planned = -1  # index of the newest way-point planned
         # liveness of the physics and the onboards (wall clock), and the GCS's own heartbeat
         self.liveness = Liveness(mission.failsafe.heartbeat_timeout_s,
                                  {PHYSICS: mission.failsafe.state_timeout_s})
@@ -157,9 +219,37 @@ class GroundStation:
         peer = _peer_of(ev)
         if peer is not None:
             self.liveness.heard(peer, time.monotonic())
+        if not self._record(ev):
+            self._control(ev)
+
+    def _record(self, ev) -> bool:
+        """Telemetry into the recorders (and the outer instants it carries); False for any
+        other event. A resumed ground station reads its predecessor's tlog back through this."""
         if (isinstance(ev, TELEMETRY) and self.end_ms is not None
                 and ev.time_ms > self.end_ms):
-            return  # after the mission's last instant (the disarm being acknowledged)
+            return True  # after the mission's last instant (the disarm being acknowledged)
+        match ev:
+            case events.PayloadPosition(time_ms=t_ms, position_ned_m=p):
+                p = np.array(p)
+                self.rec.payload(t_ms, p)
+                self._on_payload(t_ms * 1e-3, p)
+            case events.VehiclePosition(uav=i, time_ms=t_ms, position_ned_m=p):
+                p = np.array(p)
+                self.rec.vehicle_position(i - 1, t_ms, p)
+                self._latest_uav[i - 1] = p[:2]
+            case events.VehicleAttitude(uav=i, time_ms=t_ms, quat_wxyz=q):
+                self.rec.vehicle_attitude(i - 1, t_ms, np.array(q))
+            case events.WireTension(wire=i, time_ms=t_ms, tension_n=value):
+                self.rec.wire_tension(i - 1, t_ms, value)
+            case events.MpcStatusReport(status=status):
+                self.mpc_soft += int(status is MpcStatus.SOFT)
+                self.mpc_fallback += int(status is MpcStatus.FALLBACK)
+            case _:
+                return False
+        return True
+
+    def _control(self, ev) -> None:
+        """The fleet's heartbeats and acknowledgements."""
         match ev:
             case events.Heartbeat(component=contract.COMP_ONBOARD) as beat:
                 self.onboard[beat.system] = self._last_addr  # a restarted onboard: its new one
@@ -197,21 +287,6 @@ class GroundStation:
                     self.disarmed.add(ack.system)
                 elif ack.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE and self.paused:
                     self._pause_acked.add(ack.system)
-            case events.PayloadPosition(time_ms=t_ms, position_ned_m=p):
-                p = np.array(p)
-                self.rec.payload(t_ms, p)
-                self._on_payload(t_ms * 1e-3, p)
-            case events.VehiclePosition(uav=i, time_ms=t_ms, position_ned_m=p):
-                p = np.array(p)
-                self.rec.vehicle_position(i - 1, t_ms, p)
-                self._latest_uav[i - 1] = p[:2]
-            case events.VehicleAttitude(uav=i, time_ms=t_ms, quat_wxyz=q):
-                self.rec.vehicle_attitude(i - 1, t_ms, np.array(q))
-            case events.WireTension(wire=i, time_ms=t_ms, tension_n=value):
-                self.rec.wire_tension(i - 1, t_ms, value)
-            case events.MpcStatusReport(status=status):
-                self.mpc_soft += int(status is MpcStatus.SOFT)
-                self.mpc_fallback += int(status is MpcStatus.FALLBACK)
 
     def _process_state(self, name: str, status: int) -> None:
         state = STATE_NAMES.get(status, f"status {status}")
@@ -345,7 +420,8 @@ class GroundStation:
             self._command(i, mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 1.0)
         self.paused = False
         self.events.write("mission_continued", sim_s=self.sim_time_s,
-                          first_waypoint_s=self.wp_t0 + k_p * dt)
+                          first_waypoint_s=self.wp_t0 + k_p * dt, index=k_p,
+                          wp_t0_s=self.wp_t0)
         log(f"mission continues: way-point {k_p} at t = {self.wp_t0 + k_p * dt:.1f} s")
 
     def _abort_for_lost_onboards(self) -> None:
@@ -423,7 +499,7 @@ class GroundStation:
         log(f"mission clock: way-point 0 at t = {self.t0:.1f} s")
         self.events.write("first_waypoint", sim_s=self.sim_time_s or None, time_s=self.t0)
         # the first N-1 way-points and, one outer step ahead of need, index N-1
-        initial = [*self.source.initial(), self.source.next()]
+        initial = [*self.source.initial(), self._plan_next()]
         while len(self.started) < self.m:
             for wp in initial:
                 self._send_waypoint(wp)
@@ -446,6 +522,78 @@ class GroundStation:
         log(f"all {self.m} UAVs armed and started")
         while self._before_start:  # the clock may have stood at (or passed) instant 0
             self._on_payload(*self._before_start.popleft())
+
+    def _plan_next(self):
+        wp = self.source.next()
+        self._planned = wp.index
+        return wp
+
+    # -- resume: a ground station restarted mid-flight ---------------------------------------
+    def replay(self, before: FirstHalf) -> None:
+        """Take over the mission of the ground station that flew before us (killed): its clock
+        from its event log, its telemetry and outer instants from its tlog read back, sampled
+        as it sampled them, the planner run again to the same way-points (it does not use the
+        measurements). The reference then stands where it left off (paused) until
+        ``start_resumed``."""
+        self.t0 = self.wp_t0 = before.t0_s
+        clock = list(before.clock)
+        self.source.initial()
+        self._plan_next()
+        self.flying, self._replaying = True, True
+        for ev in before.telemetry:
+            while clock and isinstance(ev, TELEMETRY) and ev.time_ms * 1e-3 >= clock[0]["sim_s"]:
+                change = clock.pop(0)  # a pause or a continue, where it happened
+                self.paused = change["event"] == "mission_paused"
+                if not self.paused:
+                    self.wp_t0, self._next_k = change["wp_t0_s"], change["index"]
+            self._record(ev)
+        self._replaying = False
+        self.paused = True  # the reference stands; start_resumed moves it on
+        self._resumed_from_s = self.sim_time_s
+        log(f"resumed: {len(self.outer)} outer instants of the first ground station read back "
+            f"(t0 = {self.t0:.1f} s; its last telemetry at t = {self.sim_time_s:.2f} s)")
+
+    def start_resumed(self) -> None:
+        """After ``replay``: once the physics and every onboard are heard, the onboards found
+        flying (ACTIVE, or CRITICAL: in their GCS-loss failsafe) are taken as started, the
+        others are re-armed and re-started as on a rejoin, and the mission goes on from the
+        reference point nearest the payload (its window sent, as after a pause)."""
+        t_end = time.monotonic() + self.start_timeout_s
+        names = [PHYSICS, *(f"onboard {i}" for i in range(1, self.m + 1))]
+        while missing := [n for n in names if n not in self.process_state]:
+            self._pump(0.1)
+            if time.monotonic() > t_end:
+                raise TimeoutError(f"resuming: never heard {names_text(missing)} in "
+                                   f"{self.start_timeout_s:g} s")
+        for i in range(1, self.m + 1):
+            if self.process_state[f"onboard {i}"] in ("active", "critical"):
+                self.started.add(i)
+            else:
+                self.rejoining.setdefault(i, -1.0)
+        # the reference point nearest the payload now, from where the first one left off
+        # (the onboards flew their buffered way-points on before holding); planned no further
+        # than that point's window, as the stream expects (index k + N planned at instant k)
+        payload = self.rec.latest_payload_ne_m()
+        n = self.mission.mpc.horizon
+        best_k, best_d = self._next_k, math.inf
+        k = self._next_k
+        while k <= best_k + n - 1 and k < self._next_k + 4 * n:
+            while self._planned < k:
+                self._plan_next()
+            d = float(np.linalg.norm(self.source.at(k).load_ne_m - payload))
+            if d < best_d:
+                best_k, best_d = k, d
+            k += 1
+        while self._planned < best_k + n - 1:
+            self._plan_next()
+        gap_s = self.sim_time_s - self._resumed_from_s
+        self.events.write("gcs_resumed", sim_s=self.sim_time_s, index=best_k,
+                          telemetry_gap_s=gap_s, started=sorted(self.started))
+        log(f"resuming at way-point {best_k} ({best_d:.2f} m from the payload) after "
+            f"{gap_s:.1f} s without a ground station; flying: {sorted(self.started)}")
+        self._next_k = best_k
+        self._newest_wp = self._planned
+        self._pause_acked, self._pause_sent = set(), -1.0
 
     def _on_payload(self, t: float, p: np.ndarray) -> None:
         """Each outer instant t0 + k dt: sample the metrics, plan and stream index k + N (the
@@ -473,7 +621,9 @@ class GroundStation:
             self.end_ms = int(round(t * 1e3))
             self.over = True
             return
-        newest = self.source.next()
+        newest = self._plan_next()
+        if self._replaying:  # the instants of a tlog read back: planned, recorded, not sent
+            return
         self._send_waypoint(newest)
         self._repeat_before(newest.index)
         self._streamed(newest.index)

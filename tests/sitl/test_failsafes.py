@@ -21,6 +21,7 @@ from waiting import wait_until  # noqa: E402
 
 from mavlink_fleet import codec, contract
 from slungload.mission import load_mission, mission_to_toml
+from slungload.run_folder import load_series
 
 CLI = [sys.executable, "-m", "slungload.cli"]
 DEADLINE_S = 900.0
@@ -184,6 +185,38 @@ def test_gcs_killed_the_formation_holds_its_slots_then_lands_together(fleet_fact
     assert worst_settled < 1.0
     for i in range(1, 5):
         assert fleet.procs[f"onboard_{i}"].poll() is None  # still flying its failsafe
+
+
+@pytest.mark.slow
+def test_gcs_killed_and_restarted_resumes_and_writes_one_run_folder(fleet_factory):
+    """Killed at t = 20 s, a ground station started again at t = 40 s with --resume takes
+    over: the first one's telemetry read back from the folder's tlog, the mission goes on
+    from where the payload is, completes, and the one run folder holds both halves."""
+    fleet = fleet_factory()
+    fleet.start_all()
+    fleet.wait_mission_time(20.0)
+    fleet.kill("gcs")
+    t0 = next(e["time_s"] for e in events(fleet.run) if e["event"] == "first_waypoint")
+    _listen_as_gcs(fleet, lambda pos: bool(pos[1]) and pos[1][-1][0] >= t0 + 40.0)
+    gcs = fleet.start("gcs_resumed", "gcs", "--out", str(fleet.run), "--resume")
+    assert gcs.wait(timeout=DEADLINE_S) == 0, fleet.log("gcs_resumed")[-3000:]
+    metrics = json.loads((fleet.run / "metrics.json").read_text())
+    resumed = next(e for e in events(fleet.run) if e["event"] == "gcs_resumed")
+    print(f"\nGCS killed at 20 s, resumed at {resumed['sim_s'] - t0:.1f} s (way-point "
+          f"{resumed['index']}, {resumed['telemetry_gap_s']:.1f} s without a ground "
+          f"station): completed {metrics['completed']}, E_mean {metrics['e_mean_m']:.3f} m, E_max "
+          f"{metrics['e_max_m']:.3f} m")
+    assert metrics["completed"] is True, metrics["failure_reason"]
+    assert resumed["started"] == [1, 2, 3, 4]  # every onboard found flying its failsafe
+    series, _ = load_series(fleet.run)
+    t = series.time_s
+    assert t[0] < 1.0 and (t < 20.0).sum() > 100  # the first half, read back from the tlog
+    assert (t > 40.0).sum() > 100 and t[-1] > 60.0  # the second
+    assert np.diff(t).max() > 15.0  # the gap with no ground station to record it
+    outer = series.outer_time_s
+    assert (outer < 20.0).sum() >= 38 and (outer > 40.0).sum() >= 20
+    assert np.all(np.diff(outer) > 0)
+    assert metrics["e_max_m"] < 1.0  # resumed from where the payload was, not from the clock
 
 
 @pytest.mark.slow
