@@ -94,6 +94,7 @@ class ControlLoop:
         # failsafe: a UAV whose way-points stopped holds a point (its window is N copies of it)
         self._hold_ne: list[np.ndarray | None] = [None] * n
         self._hold_v: list[np.ndarray | None] = [None] * n  # the hold's V_ref (slew state)
+        self._holding = False  # any of them
         self._acc = np.zeros((n, 2))  # feed-forward out while a UAV holds
         # the ramps gathered as arrays (one inner step must not loop over n in Python)
         self._ramp_v0 = np.zeros((n, 2))
@@ -101,6 +102,8 @@ class ControlLoop:
         self._ramp_tick = np.zeros(n, dtype=np.int64)
         self._ramps: list[tuple | None] = [None] * n
         self._v_ref = np.zeros((n, 2))
+        self._tau_ticks = np.zeros(n, dtype=np.int64)
+        self._tau = np.zeros(n)
         self._zeros = np.zeros((n, 2))
 
     # -- way-points ---------------------------------------------------------------------------
@@ -114,6 +117,7 @@ class ControlLoop:
         if ne_m is None or self._hold_ne[i] is None:
             self._hold_v[i] = None  # a new hold starts from the measured velocity
         self._hold_ne[i] = None if ne_m is None else np.array(ne_m, dtype=float).reshape(2)
+        self._holding = any(h is not None for h in self._hold_ne)
 
     def holding(self, i: int) -> bool:
         return self._hold_ne[i] is not None
@@ -158,7 +162,7 @@ class ControlLoop:
             self.timers.outer_s += time.perf_counter() - t0
             self.last_outer_k = k
         v_ref, acc = self._reference(tick, refresh=due or self.workers is not None)
-        if any(h is not None for h in self._hold_ne):
+        if self._holding:
             acc = self._position_hold(pos, vel, v_ref, acc)
         cmd = None
         if motors:
@@ -241,7 +245,11 @@ class ControlLoop:
                 self._ramp_tick[i] = round(t_k / self.inner_dt_s)
                 self._ramp_v0[i] = v_k
                 self._ramp_acc[i] = u_k
-        tau = np.clip(tick - self._ramp_tick, 0, self.n_inner) * self.inner_dt_s
-        np.multiply(self._ramp_acc, tau[:, None], out=self._v_ref)
+        # tau = clamp(tick - tick_k, 0, n_inner) Delta t_inner (np.clip costs ~4x more here)
+        ticks = np.subtract(tick, self._ramp_tick, out=self._tau_ticks)
+        np.maximum(ticks, 0, out=ticks)
+        np.minimum(ticks, self.n_inner, out=ticks)
+        np.multiply(ticks, self.inner_dt_s, out=self._tau)
+        np.multiply(self._ramp_acc, self._tau[:, None], out=self._v_ref)
         np.add(self._ramp_v0, self._v_ref, out=self._v_ref)
         return self._v_ref, self._ramp_acc

@@ -203,7 +203,7 @@ def main_physics(args) -> int:
                "sim_time_s": node.world.time_s, "wall_s": stats.wall_s,
                "flight_sim_s": stats.steps * node.dt, "flight_wall_s": stats.flight_wall_s,
                "longest_late_steps": stats.longest_late_steps,
-               "failsafe_uavs": list(stats.failsafe_uavs)}
+               "failsafe_uavs": [int(i) for i in stats.failsafe_uavs]}
         if node.standin is not None:
             doc["standin"] = [{"flavour": ap.flavour, "custom_mode": ap.custom_mode_now,
                                "armed": ap.s.armed, "setpoints": ap.setpoints,

@@ -197,7 +197,7 @@ class PhysicsNode:
             if self.in_failsafe[i]:
                 continue
             self.in_failsafe[i] = True
-            self._fs_ever.add(i + 1)
+            self._fs_ever.add(int(i) + 1)  # i may be a numpy index: the stats go to JSON
             self._fs_alt[i] = -pos[i, 2]
             self._fs_since[i] = self.world.time_s
             self.failsafe_loops.vel_int[i] = 0.0

@@ -69,7 +69,8 @@ class Fleet:
 
     def start_all(self) -> None:
         self.start("gcs", "gcs", "--out", str(self.run))
-        self.start("physics", "physics", "--lockstep")
+        self.start("physics", "physics", "--lockstep", "--stats",
+                   str(self.logs / "physics_stats.json"))
         for i in range(1, 5):
             self.start_onboard(i)
 
@@ -290,6 +291,10 @@ def test_onboard_killed_for_good_the_physics_lands_its_uav_and_the_run_ends_sayi
     print(f"UAV 1 flown down by the physics' failsafe: max tilt {max(tilts):.1f} deg, "
           f"altitude {alts[0]:.2f} -> {alts[-1]:.2f} m")
     assert max(tilts) < 30.0
+    fleet.procs["physics"].send_signal(signal.SIGTERM)  # stopped: it writes its stats
+    assert fleet.procs["physics"].wait(timeout=120) == 0, fleet.log("physics")[-2000:]
+    stats = json.loads((fleet.logs / "physics_stats.json").read_text())
+    assert stats["failsafe_uavs"] == [1]
 
 
 @pytest.mark.slow
