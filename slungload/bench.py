@@ -9,6 +9,7 @@ import json
 import math
 import re
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -125,6 +126,11 @@ def fleet_mission(m: int):
     return parse_mission(mission_to_toml(mission), f"{mission.name}.toml")
 
 
+def _progress(text: str) -> None:
+    """A line on stderr as each run ends (bench sitl takes minutes; stdout keeps the result)."""
+    print(f"bench sitl: {text}", file=sys.stderr, flush=True)
+
+
 def bench_sitl(repeats: int = 3, fleet_sizes: tuple[int, ...] = (4, 16, 32)) -> dict:
     """Lockstep (as fast as possible) real-time factor of paper-obstacles flown by M UAVs
     (``fleet_mission``; the flight: simulated seconds per wall second from the first integrated
@@ -147,6 +153,9 @@ def bench_sitl(repeats: int = 3, fleet_sizes: tuple[int, ...] = (4, 16, 32)) -> 
                 factors.setdefault(str(m), []).append(stats["flight_sim_s"]
                                                       / stats["flight_wall_s"])
                 outcomes.setdefault(str(m), []).append(bool(metrics["completed"]))
+                _progress(f"lockstep M = {m}, run {r + 1}/{repeats}: x"
+                          f"{factors[str(m)][-1]:.2f} real time, completed "
+                          f"{metrics['completed']}")
         free = []  # (missed fraction, steps, longest late run, completed, E_mean)
         for r in range(repeats):
             out = Path(tmp) / f"free16_{r}"
@@ -156,6 +165,8 @@ def bench_sitl(repeats: int = 3, fleet_sizes: tuple[int, ...] = (4, 16, 32)) -> 
             free.append((stats["missed"] / max(1, stats["steps"] * stats["n_uavs"]),
                           stats["steps"], stats["longest_late_steps"], m16["completed"],
                           m16["e_mean_m"]))
+            _progress(f"free-running M = 16, run {r + 1}/{repeats}: {free[-1][0]:.2%} late "
+                      f"commands, completed {m16['completed']}")
     missed, steps, _, _, e_mean = sorted(free)[len(free) // 2]  # the median run
     out = {"lockstep_realtime_factor_m": {m: round(statistics.median(f), 2)
                                           for m, f in factors.items()},
