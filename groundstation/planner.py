@@ -311,6 +311,31 @@ class ReferencePlanner:
         self._stalled = False
         self._escape: _Escape | None = None
 
+    def restart_at(self, index: int, start_ne_m: ArrayLike, *, start_l_m: float) -> None:
+        """Go on from a standstill at start_ne_m: way-points index .. index + N - 2 all there
+        (as the initial buffer at the start), the next step plans index + N - 1; the history
+        before index is kept, after it replaced. After a pause the onboards' MPCs then see the
+        reference at rest with its moving off ahead in their window, as at the mission's start,
+        not one already at cruise speed (that lagged 0.8-1.0 m behind)."""
+        p = self.params
+        start = frozen_ne("start_ne_m", start_ne_m)
+        l0 = check_number("planner.start_l_m", start_l_m)
+        uav = self.formation.uav_waypoints_ne(start, l0)
+        self._steps = [st for st in self._steps if st.index < index] + [
+            PlannerStep(k, k * p.dt_s, start, l0, uav, "start", 0.0, "start")
+            for k in range(index, index + p.horizon_n - 1)
+        ]
+        self._last_load, self._last_l, self._last_index = start, l0, index + p.horizon_n - 2
+        self._prev2_load = start
+        self._progress = ProgressMonitor(
+            self._goal_ne,
+            window_s=p.escape_window_s,
+            min_progress_m=p.escape_min_progress_m,
+            goal_radius_m=p.goal_radius_m,
+        )
+        self._stalled = False
+        self._escape = None
+
     @property
     def goal_ne_m(self) -> NDArray[np.float64]:
         return self._goal_ne

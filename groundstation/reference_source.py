@@ -52,6 +52,14 @@ class PlannerSource:
     def at(self, index: int) -> Waypoint:
         return self._points[min(index, len(self._points) - 1)]
 
+    def restart_at(self, index: int, load_ne_m: np.ndarray, l_m: float) -> None:
+        """From index on, at rest at load_ne_m for N - 1 way-points, then planned on from
+        there (``ReferencePlanner.restart_at``); the next ``next()`` is index + N - 1."""
+        self.planner.restart_at(index, load_ne_m, start_l_m=l_m)
+        n = self.planner.params.horizon_n
+        self._points = self._points[:index] + [self._wrap(st) for st in
+                                               self.planner.waypoints[index:index + n - 1]]
+
     @property
     def goal_ne_m(self) -> np.ndarray:
         return self.planner.goal_ne_m
@@ -94,6 +102,11 @@ class TrajectorySource:
 
     def at(self, index: int) -> Waypoint:
         return self._make(index)
+
+    def restart_at(self, index: int, load_ne_m: np.ndarray, l_m: float) -> None:
+        """A trajectory is a function of time: it goes on where it is at index (no rest);
+        the next ``next()`` is index + N - 1."""
+        self._next = index + self.horizon_n - 1
 
     @property
     def goal_ne_m(self) -> np.ndarray:

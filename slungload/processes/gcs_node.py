@@ -46,7 +46,8 @@ DISARM_TIMEOUT_S = 5.0  # the end of the mission: disarm acknowledgements waited
 BEFORE_START_SAMPLES = 2000  # payload samples kept from before the start (~10 s at 200 Hz)
 PHYSICS = "physics"
 STATE_NAMES = {mavlink.MAV_STATE_BOOT: "boot", mavlink.MAV_STATE_STANDBY: "standby",
-               mavlink.MAV_STATE_ACTIVE: "active"}
+               mavlink.MAV_STATE_ACTIVE: "active",
+               mavlink.MAV_STATE_CRITICAL: "critical"}  # an onboard flying its failsafe
 
 
 class FleetRecorder:
@@ -414,15 +415,28 @@ class GroundStation:
         dt = self.mission.mpc.dt_s
         k_p = self._next_k
         self.wp_t0 = (np.floor(self.sim_time_s / dt) + 2) * dt - k_p * dt
+        # the reference goes on from the payload, at rest, as at the start
+        restart_ne = self.rec.latest_payload_ne_m()
+        restart_l = float(self.source.at(k_p).l_m)
+        self._restart_reference(k_p, restart_ne, restart_l)
         for k in range(k_p, k_p + self.mission.mpc.horizon):
             self._send_waypoint(self.source.at(k), forward=k == k_p + self.mission.mpc.horizon - 1)
+        self._streamed(k_p + self.mission.mpc.horizon - 1)
         for i in range(1, self.m + 1):
             self._command(i, mavlink.MAV_CMD_DO_PAUSE_CONTINUE, 1.0)
         self.paused = False
         self.events.write("mission_continued", sim_s=self.sim_time_s,
                           first_waypoint_s=self.wp_t0 + k_p * dt, index=k_p,
-                          wp_t0_s=self.wp_t0)
+                          wp_t0_s=self.wp_t0, restart_ne_m=restart_ne.tolist(),
+                          restart_l_m=restart_l)
         log(f"mission continues: way-point {k_p} at t = {self.wp_t0 + k_p * dt:.1f} s")
+
+    def _restart_reference(self, k: int, load_ne_m: np.ndarray, l_m: float) -> None:
+        """Way-points k .. k + N - 2 at rest at load_ne_m, k + N - 1 planned on from there
+        (``restart_at`` of the source), as the stream expects (at instant k, k + N is next)."""
+        self.source.restart_at(k, load_ne_m, l_m)
+        self._planned = k + self.mission.mpc.horizon - 2
+        self._plan_next()
 
     def _abort_for_lost_onboards(self) -> None:
         """An onboard lost for rejoin_window_s without coming back ends the mission; the
@@ -542,16 +556,23 @@ class GroundStation:
         self.flying, self._replaying = True, True
         for ev in before.telemetry:
             while clock and isinstance(ev, TELEMETRY) and ev.time_ms * 1e-3 >= clock[0]["sim_s"]:
-                change = clock.pop(0)  # a pause or a continue, where it happened
-                self.paused = change["event"] == "mission_paused"
-                if not self.paused:
-                    self.wp_t0, self._next_k = change["wp_t0_s"], change["index"]
+                self._replay_clock(clock.pop(0))
             self._record(ev)
+        for change in clock:  # after its last telemetry
+            self._replay_clock(change)
         self._replaying = False
         self.paused = True  # the reference stands; start_resumed moves it on
         self._resumed_from_s = self.sim_time_s
         log(f"resumed: {len(self.outer)} outer instants of the first ground station read back "
             f"(t0 = {self.t0:.1f} s; its last telemetry at t = {self.sim_time_s:.2f} s)")
+
+    def _replay_clock(self, change: dict) -> None:
+        """A pause or a continue of the first ground station, where it happened."""
+        self.paused = change["event"] == "mission_paused"
+        if not self.paused:
+            self.wp_t0, self._next_k = change["wp_t0_s"], change["index"]
+            self._restart_reference(change["index"], np.array(change["restart_ne_m"]),
+                                    change["restart_l_m"])
 
     def start_resumed(self) -> None:
         """After ``replay``: once the physics and every onboard are heard, the onboards found
@@ -571,8 +592,8 @@ class GroundStation:
             else:
                 self.rejoining.setdefault(i, -1.0)
         # the reference point nearest the payload now, from where the first one left off
-        # (the onboards flew their buffered way-points on before holding); planned no further
-        # than that point's window, as the stream expects (index k + N planned at instant k)
+        # (the onboards flew their buffered way-points on before holding): the index the
+        # mission goes on from, at rest at the payload (as after any pause)
         payload = self.rec.latest_payload_ne_m()
         n = self.mission.mpc.horizon
         best_k, best_d = self._next_k, math.inf
@@ -584,15 +605,12 @@ class GroundStation:
             if d < best_d:
                 best_k, best_d = k, d
             k += 1
-        while self._planned < best_k + n - 1:
-            self._plan_next()
         gap_s = self.sim_time_s - self._resumed_from_s
         self.events.write("gcs_resumed", sim_s=self.sim_time_s, index=best_k,
                           telemetry_gap_s=gap_s, started=sorted(self.started))
         log(f"resuming at way-point {best_k} ({best_d:.2f} m from the payload) after "
             f"{gap_s:.1f} s without a ground station; flying: {sorted(self.started)}")
-        self._next_k = best_k
-        self._newest_wp = self._planned
+        self._next_k = best_k  # the continue (``_hold_or_continue``) restarts the reference here
         self._pause_acked, self._pause_sent = set(), -1.0
 
     def _on_payload(self, t: float, p: np.ndarray) -> None:

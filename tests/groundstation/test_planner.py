@@ -91,6 +91,30 @@ def test_receding_horizon_indices():
     assert np.linalg.norm(jump.load_ne_m - np.asarray(START)) == pytest.approx(1.0, abs=TOL)
 
 
+def test_a_restart_goes_on_from_rest_as_a_fresh_start_from_there_would():
+    """restart_at(k, P): indices stay continuous, k .. k+N-2 rest at P (the onboards' window
+    starts at rest, as at the mission start), and the steps after are a fresh planner's from P,
+    shifted by k: from rest at max_accel again."""
+    planner = paper_planner(1e-3)
+    n = planner.params.horizon_n
+    for _ in range(30):
+        planner.step()
+    k, p, l_m = 25, np.array([17.3, 16.1]), 4.2
+    planner.restart_at(k, p, start_l_m=l_m)
+    history = planner.waypoints
+    assert [w.index for w in history] == list(range(k + n - 1))
+    assert all(np.array_equal(w.load_ne_m, p) and w.l_m == l_m and w.status == "start"
+               for w in history[k:])
+    fresh = ReferencePlanner(planner.params, FORMATION, PAPER_ZONES, start_ne_m=p,
+                             start_l_m=l_m)
+    for j in range(12):
+        a, b = planner.step(), fresh.step()
+        assert a.index == k + b.index and a.time_s == pytest.approx(k * 0.5 + b.time_s)
+        assert np.allclose(a.load_ne_m, b.load_ne_m, atol=1e-9) and a.l_m == pytest.approx(b.l_m)
+        if j == 0:
+            assert np.linalg.norm(a.load_ne_m - p) == pytest.approx(0.25, abs=TOL)
+
+
 def test_reference_accelerates_and_brakes_within_the_limit():
     planner = paper_planner(1e-3)
     path, l_m = planner.plan_path(400)
