@@ -318,13 +318,25 @@ class GroundStation:
 
     # -- the mission --------------------------------------------------------------------------
     def _send_waypoint(self, wp, uavs=None, *, forward: bool = True) -> None:
-        for i in uavs or range(1, self.m + 1):
+        """Way-point wp to the onboards ``uavs`` (1-based; None: all), and with ``forward``
+        every UAV's to the viewers."""
+        for i in range(1, self.m + 1):
+            to_onboard = uavs is None or i in uavs
+            if not (to_onboard or forward):
+                continue
             msg = contract.waypoint(self.link.mav, self.wp_t0 + wp.time_s, i, wp.uav_ne_m[i - 1],
                                 self.mission.flight.altitude_m)
-            self._send(msg, i)
+            if to_onboard:
+                self._send(msg, i)
             for addr in self.forward if forward else ():  # viewers see the references too
                 self.link.send_raw(msg.get_msgbuf(), addr, log=False)
         self._status()
+
+    def _flying_uavs(self) -> set[int]:
+        """Where the stream goes: the onboards flying the mission. One restarting gets its
+        window with its re-start (``_rejoin``): a newer way-point reaching it first would be
+        the start of its buffer, and it would hold until that one's time."""
+        return self.started - set(self.rejoining)
 
     def _command(self, i: int, command: int, param1: float = 0.0) -> None:
         self._send(self.link.mav.command_long_encode(i, contract.COMP_ONBOARD, command, 0,
@@ -382,7 +394,8 @@ class GroundStation:
     def _repeat_before(self, newest_index: int) -> None:
         for back in range(1, WAYPOINT_REPEATS):  # again, the ones before it: loss made good
             if newest_index - back >= 0:
-                self._send_waypoint(self.source.at(newest_index - back), forward=False)
+                self._send_waypoint(self.source.at(newest_index - back), self._flying_uavs(),
+                                    forward=False)
 
     def _resend_newest(self) -> None:
         """The newest way-points again once WAYPOINT_RESEND_S of wall time passed without an
@@ -390,7 +403,7 @@ class GroundStation:
         if (self._newest_wp is None or self.paused or self.over
                 or time.monotonic() - self._wp_sent_at < WAYPOINT_RESEND_S):
             return
-        self._send_waypoint(self.source.at(self._newest_wp), forward=False)
+        self._send_waypoint(self.source.at(self._newest_wp), self._flying_uavs(), forward=False)
         self._repeat_before(self._newest_wp)
         self._streamed(self._newest_wp)
         self.waypoint_resends += 1
@@ -642,7 +655,7 @@ class GroundStation:
         newest = self._plan_next()
         if self._replaying:  # the instants of a tlog read back: planned, recorded, not sent
             return
-        self._send_waypoint(newest)
+        self._send_waypoint(newest, self._flying_uavs())
         self._repeat_before(newest.index)
         self._streamed(newest.index)
         every = max(1, round(PROGRESS_EVERY_S / self.mission.mpc.dt_s))
