@@ -6,13 +6,12 @@ from __future__ import annotations
 import json
 import math
 import re
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from sitl_helpers import free_offset, wait_flying
+from sitl_helpers import free_offset
 
 from slungload.mission import load_mission
 from slungload.runner import run_mission
@@ -73,24 +72,28 @@ def test_loss_on_the_physics_onboard_links_leaves_a_lockstep_flight_unchanged(tm
         assert got[key] == pytest.approx(ref[key], abs=atol), key
 
 
-def test_loss_and_latency_on_the_gcs_onboard_links_reach_the_gcs_and_every_onboard(
-        tmp_path: Path):
+def test_loss_and_latency_on_the_gcs_onboard_links_cost_no_tracking(tmp_path: Path):
     """20 % loss and 100 ms latency on every GCS <-> onboard link (the issue's acceptance
-    setting): the fleet starts (the ground station retries ARM and MISSION_START until
-    acknowledged), and the ground station and the onboards drop and delay what they send each
-    other, nothing else. (Way-points lost in lockstep make an onboard wait for them: the
-    mission is not flown to its end here.)"""
+    setting): the fleet starts (ARM and MISSION_START retried until acknowledged), the mission
+    completes and tracks as the clean in-process run does (the way-points sent three times,
+    and again while the lockstep clock waits for one lost), and the ground station and the
+    onboards drop and delay what they send each other, nothing else."""
     out = tmp_path / "gcs"
-    proc = subprocess.Popen([*CLI, "sitl", "--mission", "paper-obstacles", "--lockstep",
-                             "--no-web", "--out", str(out), "--port-offset", str(free_offset()),
-                             "--link-loss", "20", "--link-latency-ms", "100",
-                             "--link-peers", "gcs-onboard"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        wait_flying(out, proc, READY_S)
-    finally:
-        proc.send_signal(signal.SIGINT)  # the launcher stops every process; each logs its shaper
-        _, err = proc.communicate(timeout=STOP_S)
+    proc = subprocess.run([*CLI, "sitl", "--mission", "paper-obstacles", "--lockstep",
+                           "--no-web", "--json", "--out", str(out), "--port-offset",
+                           str(free_offset()), "--link-loss", "20", "--link-latency-ms", "100",
+                           "--link-peers", "gcs-onboard"],
+                          capture_output=True, text=True, timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    err = proc.stderr
+    got = json.loads(proc.stdout)
+    ref = run_mission(load_mission("paper-obstacles")).metrics.as_dict()
+    print(f"\n20 % loss + 100 ms GCS <-> onboards: completed {got['completed']}, E_mean "
+          f"{got['e_mean_m']:.4f} m (clean {ref['e_mean_m']:.4f}), E_max {got['e_max_m']:.4f} m "
+          f"(clean {ref['e_max_m']:.4f}), wall {got['wall_time_s']:.0f} s")
+    assert got["completed"] is True, got["failure_reason"]
+    assert got["e_max_m"] < ref["e_max_m"] + 0.3  # the issue's bound
+    assert got["e_mean_m"] < ref["e_mean_m"] + 0.05
     assert "link shaper: 20 % loss, 100 ms latency, seed 0, on gcs-onboard links" in err
     logs = out / "logs"
     gcs = _shaper_stats(logs / "gcs.log")
