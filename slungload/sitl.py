@@ -328,8 +328,11 @@ def _supervise(children: list[Child], ground: Child, story: StoryTeller, supervi
         for c in children:  # the ground station last: a death it followed comes first
             if c.name in reported or c.proc.poll() is None:
                 continue
-            # exit code 0: it ended its part of the mission (an onboard, disarmed)
-            if c.proc.returncode == 0 and c is not ground:
+            # exit code 0: it ended its part of the mission (an onboard, disarmed); the ground
+            # station may have ended between the poll above and this one: the run is over
+            if c.proc.returncode == 0:
+                if c is ground:
+                    return None
                 continue
             reported.add(c.name)
             lines = c.last_lines()

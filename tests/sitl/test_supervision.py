@@ -141,3 +141,50 @@ def test_soak_kill_gcs_two_runs(tmp_path: Path):
         assert 0 <= r["sim_loss_s"] <= 1.0
         assert "metrics.json" not in r["files_complete"]  # the GCS was killed before writing
         assert {"mission.toml", "events.jsonl", "physics_stats.json"} <= set(r["files_complete"])
+
+
+def test_a_ground_station_ending_between_two_polls_ends_the_run_not_reported_dead(tmp_path):
+    """The ground station's exit (code 0) may fall between the supervisor's poll of it and its
+    look at every child: the run is over, not "gcs died: exited with code 0" (seen once in the
+    suite, on a busy host). Real processes: the ground station is one that exits 0 once the
+    supervisor has polled it running."""
+    from slungload.sitl import Child, _supervise
+
+    class Story:
+        mission_time_s = 1.0
+
+        def poll(self) -> None:
+            pass
+
+    class Supervisor:
+        def __init__(self) -> None:
+            self.written = []
+
+        def write(self, kind, **fields) -> None:
+            self.written.append(kind)
+
+    gate = tmp_path / "polled"
+    # exits 0 once the first poll (below) has been answered "running"
+    gcs = subprocess.Popen([sys.executable, "-c", "import os, time\nwhile not os.path.exists("
+                            f"{str(gate)!r}): time.sleep(0.01)"])
+    ground = Child("gcs", gcs, tmp_path / "gcs.log")
+    polls = {"n": 0}
+    real_poll = gcs.poll
+
+    def poll():
+        polls["n"] += 1
+        code = real_poll()
+        if polls["n"] == 1:  # the supervisor's own look: running; then the process ends
+            assert code is None
+            gate.touch()
+            gcs.wait(timeout=60)
+        return code
+
+    gcs.poll = poll
+    supervisor, said = Supervisor(), []
+    try:
+        assert _supervise([ground], ground, Story(), supervisor, said.append) is None
+    finally:
+        gate.touch()
+        gcs.wait(timeout=60)
+    assert polls["n"] >= 2 and supervisor.written == [] and said == []
