@@ -20,9 +20,10 @@ class FailsafeParams:
     # process for seconds, and 3 s once took a live physics for dead)
     heartbeat_timeout_s: float = 5.0
     # wall clock: the physics' state stream (100 Hz flying; re-sent every 0.2 s while the
-    # lockstep clock waits, every 1 s while paused) silent this long: the physics is lost, the
-    # onboards (which have nothing to fly) exit and the ground station ends the run
-    state_timeout_s: float = 3.0
+    # lockstep clock waits, every 0.5 s while paused) silent this long: the physics is lost,
+    # the onboards (which have nothing to fly) exit and the ground station ends the run
+    # (PX4's offboard loss COM_OF_LOSS_T is 1 s; 2 s is four of the slowest re-sends)
+    state_timeout_s: float = 2.0
     # onboard, GCS lost: hold the formation slot, then after this much more wall time land
     gcs_loss_land_s: float = 60.0
     # landing: descent rate, and the UAV altitude it ends at (4 m: the payload ~0.7 m above the

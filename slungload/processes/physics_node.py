@@ -423,7 +423,8 @@ class PhysicsNode:
                 last_send = time.monotonic()
                 while self.paused and not self.stopped:
                     self._receive(0.1)
-                    if time.monotonic() - last_send > 1.0:  # keep the viewers' heartbeats
+                    if time.monotonic() - last_send > 0.5:  # the state, the heartbeats:
+                        # alive to the onboards (failsafe.state_timeout_s) and the viewers
                         self._publish()
                         last_send = time.monotonic()
                 stood = time.perf_counter() - pause0

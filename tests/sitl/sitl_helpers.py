@@ -11,6 +11,25 @@ from waiting import wait_until
 
 from mavlink_fleet import transport
 
+SHORT_GOAL_NE_M = (35.0, 35.0)
+
+
+def short_mission_file(directory: Path) -> Path:
+    """paper-obstacles with the goal at SHORT_GOAL_NE_M: the same fleet, zones (the path passes
+    2 m from zone 2's safety ring) and controllers, 26.5 s of flight instead of 80.5 s (the
+    suite's short version of a whole-flight check; the full mission is for the soak and the
+    closing notes)."""
+    import dataclasses
+
+    from slungload.mission import load_mission, mission_to_toml
+
+    base = load_mission("paper-obstacles")
+    short = dataclasses.replace(base, name="paper-obstacles-short", planner=dataclasses.replace(
+        base.planner, goal_ne_m=SHORT_GOAL_NE_M))
+    path = Path(directory) / "paper-obstacles-short.toml"
+    path.write_text(mission_to_toml(short))
+    return path
+
 
 def free_offset(n_uavs: int = 4, lo: int = 100, hi: int = 400) -> int:
     """A ``--port-offset`` whose every UDP port of a fleet of ``n_uavs`` is free on 127.0.0.1

@@ -20,7 +20,7 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
-from sitl_helpers import free_offset  # noqa: E402  (tests/sitl, on the test path)
+from sitl_helpers import free_offset, short_mission_file  # noqa: E402  (tests/sitl, on the test path)
 from waiting import wait_until  # noqa: E402
 
 from slungload.cli import outcome_lines  # noqa: E402
@@ -47,16 +47,18 @@ def two_cpu_burners():
 @pytest.mark.slow
 def test_default_clock_from_a_cold_cache_on_a_busy_host(tmp_path: Path, two_cpu_burners):
     """`slungload sitl` with no clock flag, every compiled function compiled in this run
-    (fresh NUMBA_CACHE_DIR), two CPU burners: the mission completes as in-process."""
+    (fresh NUMBA_CACHE_DIR), two CPU burners: the mission completes as in-process. (The short
+    paper-obstacles: the default clock is real time, and the compile is what is tested; the
+    whole mission from a cold cache is README's first command, tried before each resolve.)"""
     out = tmp_path / "run"
+    mission = short_mission_file(tmp_path)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
-    proc = subprocess.run([*CLI, "sitl", "--no-web", "--json", "--out", str(out),
-                           "--port-offset", str(free_offset())], capture_output=True, text=True,
-                          env=env,
-                          timeout=1500)
+    proc = subprocess.run([*CLI, "sitl", "--mission", str(mission), "--no-web", "--json",
+                           "--out", str(out), "--port-offset", str(free_offset())],
+                          capture_output=True, text=True, env=env, timeout=1500)
     assert proc.returncode == 0, proc.stderr[-4000:]
     sitl = json.loads(proc.stdout)  # --json: stdout is one JSON object, nothing else
-    ref = run_mission(load_mission("paper-obstacles")).metrics
+    ref = run_mission(load_mission(str(mission))).metrics
     stats = json.loads((out / "physics_stats.json").read_text())
     print(f"\ncold cache + 2 burners, default clock: E_mean {sitl['e_mean_m']:.5f} m "
           f"(in-process {ref.e_mean_m:.5f}), max tilt {sitl['max_tilt_deg']:.1f} deg, "

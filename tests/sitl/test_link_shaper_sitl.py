@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from sitl_helpers import free_offset
+from sitl_helpers import free_offset, short_mission_file
 
 from slungload.mission import load_mission
 from slungload.runner import run_mission
@@ -44,7 +44,8 @@ def test_loss_on_the_physics_onboard_links_leaves_a_lockstep_flight_unchanged(tm
     receive time-out (680 s of flight instead of 18 s here, see the README)."""
     out = tmp_path / "loss"
     loss = 0.02
-    proc = subprocess.run([*CLI, "sitl", "--mission", "paper-obstacles", "--lockstep",
+    mission = short_mission_file(tmp_path)  # the whole flight, shorter (the full one: README)
+    proc = subprocess.run([*CLI, "sitl", "--mission", str(mission), "--lockstep",
                            "--no-web", "--json", "--out", str(out), "--port-offset",
                            str(free_offset()), "--link-loss", str(100 * loss),
                            "--link-peers", "physics-onboard", "--link-seed", "5"],
@@ -65,7 +66,7 @@ def test_loss_on_the_physics_onboard_links_leaves_a_lockstep_flight_unchanged(tm
     for stats in onboards:
         assert set(stats) == {"physics"} and stats["physics"][1] > 0
     assert _shaper_stats(out / "logs" / "gcs.log") == {}  # the GCS's links: not shaped
-    ref = run_mission(load_mission("paper-obstacles")).metrics.as_dict()
+    ref = run_mission(load_mission(str(mission))).metrics.as_dict()
     for key, atol in (("e_mean_m", 1e-3), ("e_max_m", 1e-3), ("min_zone_clearance_m", 1e-3),
                       ("min_uav_separation_m", 1e-3), ("max_tilt_deg", 0.01),
                       ("sim_time_s", 1e-9)):
@@ -79,7 +80,8 @@ def test_loss_and_latency_on_the_gcs_onboard_links_cost_no_tracking(tmp_path: Pa
     and again while the lockstep clock waits for one lost), and the ground station and the
     onboards drop and delay what they send each other, nothing else."""
     out = tmp_path / "gcs"
-    proc = subprocess.run([*CLI, "sitl", "--mission", "paper-obstacles", "--lockstep",
+    mission = short_mission_file(tmp_path)  # the whole flight, shorter (the full one: README)
+    proc = subprocess.run([*CLI, "sitl", "--mission", str(mission), "--lockstep",
                            "--no-web", "--json", "--out", str(out), "--port-offset",
                            str(free_offset()), "--link-loss", "20", "--link-latency-ms", "100",
                            "--link-peers", "gcs-onboard"],
@@ -87,7 +89,7 @@ def test_loss_and_latency_on_the_gcs_onboard_links_cost_no_tracking(tmp_path: Pa
     assert proc.returncode == 0, proc.stderr[-3000:]
     err = proc.stderr
     got = json.loads(proc.stdout)
-    ref = run_mission(load_mission("paper-obstacles")).metrics.as_dict()
+    ref = run_mission(load_mission(str(mission))).metrics.as_dict()
     print(f"\n20 % loss + 100 ms GCS <-> onboards: completed {got['completed']}, E_mean "
           f"{got['e_mean_m']:.4f} m (clean {ref['e_mean_m']:.4f}), E_max {got['e_max_m']:.4f} m "
           f"(clean {ref['e_max_m']:.4f}), wall {got['wall_time_s']:.0f} s")

@@ -14,7 +14,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
-from sitl_helpers import alive, free_offset, wait_flying  # noqa: E402
+from sitl_helpers import alive, free_offset, short_mission_file, wait_flying  # noqa: E402
 from waiting import wait_until  # noqa: E402
 
 from mavlink_fleet import contract  # noqa: E402
@@ -152,7 +152,8 @@ def test_ctrl_c_stops_every_process(tmp_path: Path):
 @pytest.mark.parametrize(("standin", "mode"), [("ardupilot", 4), ("px4", 6 << 16)])
 def test_onboards_fly_through_a_stand_in_autopilot(standin, mode, tmp_path: Path):
     out = tmp_path / standin
-    proc = subprocess.run([*CLI, "sitl", "--mission", "paper-obstacles", "--lockstep",
+    mission = short_mission_file(tmp_path)  # the whole flight, shorter
+    proc = subprocess.run([*CLI, "sitl", "--mission", str(mission), "--lockstep",
                            "--no-web", "--json", "--out", str(out), "--port-offset",
                            str(free_offset()), "--autopilot-standin", standin],
                           capture_output=True, text=True, timeout=900)

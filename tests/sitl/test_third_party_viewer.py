@@ -69,7 +69,7 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
     reader = threading.Thread(target=lambda: lines.extend(iter(mavproxy.stdout.readline, "")),
                               daemon=True)
     reader.start()
-    fleet = subprocess.Popen([*CLI, "sitl", "--mission", str(mission), "--speed", "1",
+    fleet = subprocess.Popen([*CLI, "sitl", "--mission", str(mission), "--speed", "2",
                               "--no-web", "--out", str(out), "--port-offset", str(offset)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
