@@ -294,13 +294,21 @@ class ReferencePlanner:
               else check_number("planner.start_l_m", start_l_m))
         self._goal_ne = p.goal_ne_m if goal_ne_m is None else frozen_ne("goal_ne_m", goal_ne_m)
         self.held_steps = 0
+        self._steps: list[PlannerStep] = []
+        self._rest_from(0, start, l0)
+
+    def _rest_from(self, index: int, start: NDArray[np.float64], l0: float) -> None:
+        """Way-points index .. index + N - 2 at rest at start (the history from index on
+        replaced), the next step from there; the stall monitor and any escape start afresh."""
+        p = self.params
         uav = self.formation.uav_waypoints_ne(start, l0)
-        self._steps: list[PlannerStep] = [
+        self._steps = [st for st in self._steps if st.index < index] + [
             PlannerStep(k, k * p.dt_s, start, l0, uav, "start", 0.0, "start")
-            for k in range(p.horizon_n - 1)
+            for k in range(index, index + p.horizon_n - 1)
         ]
-        # The way-point that the next step starts from: index N - 2, or the start if N = 1.
-        self._last_load, self._last_l, self._last_index = start, l0, p.horizon_n - 2
+        # The way-point that the next step starts from: index + N - 2 (the start if N = 1).
+        self._last_load, self._last_l = start, l0
+        self._last_index = index + p.horizon_n - 2
         self._prev2_load = start
         self._progress = ProgressMonitor(
             self._goal_ne,
@@ -317,24 +325,8 @@ class ReferencePlanner:
         before index is kept, after it replaced. After a pause the onboards' MPCs then see the
         reference at rest with its moving off ahead in their window, as at the mission's start,
         not one already at cruise speed (that lagged 0.8-1.0 m behind)."""
-        p = self.params
-        start = frozen_ne("start_ne_m", start_ne_m)
-        l0 = check_number("planner.start_l_m", start_l_m)
-        uav = self.formation.uav_waypoints_ne(start, l0)
-        self._steps = [st for st in self._steps if st.index < index] + [
-            PlannerStep(k, k * p.dt_s, start, l0, uav, "start", 0.0, "start")
-            for k in range(index, index + p.horizon_n - 1)
-        ]
-        self._last_load, self._last_l, self._last_index = start, l0, index + p.horizon_n - 2
-        self._prev2_load = start
-        self._progress = ProgressMonitor(
-            self._goal_ne,
-            window_s=p.escape_window_s,
-            min_progress_m=p.escape_min_progress_m,
-            goal_radius_m=p.goal_radius_m,
-        )
-        self._stalled = False
-        self._escape = None
+        self._rest_from(index, frozen_ne("start_ne_m", start_ne_m),
+                        check_number("planner.start_l_m", start_l_m))
 
     @property
     def goal_ne_m(self) -> NDArray[np.float64]:
