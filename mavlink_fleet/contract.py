@@ -198,18 +198,18 @@ def odometry(mav: mavlink.MAVLink, s: VehicleTruth,
 _ODOMETRY_STATE = LAYOUTS["ODOMETRY"].span("x", "yawspeed")
 
 
-def _odometry_values(msg) -> np.ndarray:
-    """(13,) as on the wire: position NED, quaternion, velocity FRD, body rates FRD."""
+def _odometry_values(msg) -> tuple[float, ...]:
+    """13 numbers as on the wire: position NED, quaternion, velocity FRD, body rates FRD."""
     values = getattr(msg, "wire_values", None)  # parsed by mavlink_fleet.codec: read the run at once
     if values is not None:
-        return np.array(values[_ODOMETRY_STATE])
-    return np.array([msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz,  # parsed by pymavlink
-                     msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+        return tuple(values[_ODOMETRY_STATE])
+    return (msg.x, msg.y, msg.z, *msg.q, msg.vx, msg.vy, msg.vz,  # parsed by pymavlink
+            msg.rollspeed, msg.pitchspeed, msg.yawspeed)
 
 
 def parse_odometry(msg) -> VehicleTruth:
     """The truth in an ODOMETRY (FRD velocity into NED, the float32 quaternion re-normalised)."""
-    s = odometry_to_ned(_odometry_values(msg))
+    s = odometry_to_ned(np.array(_odometry_values(msg), dtype=float))
     return VehicleTruth(msg.time_usec * 1e-6, s[0:3], s[3:6], s[6:10], s[10:13])
 
 
@@ -221,11 +221,14 @@ def parse_plausible_odometry(msg) -> VehicleTruth | None:
     finite, or a quaternion off unit norm (|q|^2 - 1 beyond QUAT_NORM_TOL, judged on the wire
     before it is re-normalised: a corrupt or forged state, never into the integrators)."""
     values = _odometry_values(msg)
-    if not np.isfinite(values).all():
+    # in Python floats: 100 states a second per onboard (numpy's checks cost ~10 us each);
+    # a sum of finite float32 values is finite, and a NaN or an infinity makes it not
+    if not math.isfinite(sum(values)):
         return None
-    if abs(float(np.dot(values[3:7], values[3:7])) - 1.0) > QUAT_NORM_TOL:
+    _, _, _, w, x, y, z = values[:7]
+    if abs(w * w + x * x + y * y + z * z - 1.0) > QUAT_NORM_TOL:
         return None
-    s = odometry_to_ned(values)
+    s = odometry_to_ned(np.array(values, dtype=float))
     return VehicleTruth(msg.time_usec * 1e-6, s[0:3], s[3:6], s[6:10], s[10:13])
 
 

@@ -96,14 +96,11 @@ class ControlLoop:
         self._hold_v: list[np.ndarray | None] = [None] * n  # the hold's V_ref (slew state)
         self._holding = False  # any of them
         self._acc = np.zeros((n, 2))  # feed-forward out while a UAV holds
-        # the ramps gathered as arrays (one inner step must not loop over n in Python)
-        self._ramp_v0 = np.zeros((n, 2))
+        # the ramps gathered (the feed-forward u as an array for the compiled inner loop)
         self._ramp_acc = np.zeros((n, 2))
-        self._ramp_tick = np.zeros(n, dtype=np.int64)
+        self._ramp_py = [(0, 0.0, 0.0, 0.0, 0.0)] * n  # (tick_k, V_ref(t_k), u_k) per UAV
         self._ramps: list[tuple | None] = [None] * n
         self._v_ref = np.zeros((n, 2))
-        self._tau_ticks = np.zeros(n, dtype=np.int64)
-        self._tau = np.zeros(n)
         self._zeros = np.zeros((n, 2))
 
     # -- way-points ---------------------------------------------------------------------------
@@ -242,14 +239,15 @@ class ControlLoop:
             if ramp is not self._ramps[i]:
                 self._ramps[i] = ramp
                 t_k, v_k, u_k = ramp
-                self._ramp_tick[i] = round(t_k / self.inner_dt_s)
-                self._ramp_v0[i] = v_k
                 self._ramp_acc[i] = u_k
-        # tau = clamp(tick - tick_k, 0, n_inner) Delta t_inner (np.clip costs ~4x more here)
-        ticks = np.subtract(tick, self._ramp_tick, out=self._tau_ticks)
-        np.maximum(ticks, 0, out=ticks)
-        np.minimum(ticks, self.n_inner, out=ticks)
-        np.multiply(ticks, self.inner_dt_s, out=self._tau)
-        np.multiply(self._ramp_acc, self._tau[:, None], out=self._v_ref)
-        np.add(self._ramp_v0, self._v_ref, out=self._v_ref)
+                # as Python floats: one tick must cost little (an onboard steps 100 times a
+                # second, M of them on one host; numpy on (n, 2) arrays cost 30 us a tick)
+                self._ramp_py[i] = (round(t_k / self.inner_dt_s), float(v_k[0]), float(v_k[1]),
+                                    float(u_k[0]), float(u_k[1]))
+        v_ref, n_inner, dt = self._v_ref, self.n_inner, self.inner_dt_s
+        for i, (tick_k, v0n, v0e, an, ae) in enumerate(self._ramp_py):
+            d = tick - tick_k  # tau = clamp(tick - tick_k, 0, n_inner) Delta t_inner
+            tau = (0 if d < 0 else n_inner if d > n_inner else d) * dt
+            v_ref[i, 0] = v0n + an * tau
+            v_ref[i, 1] = v0e + ae * tau
         return self._v_ref, self._ramp_acc

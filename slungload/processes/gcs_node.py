@@ -187,6 +187,7 @@ class GroundStation:
         self.waypoint_resends = 0
         self._newest_wp: int | None = None  # index of the newest way-point streamed
         self._wp_sent_at = 0.0  # wall clock (monotonic) of the last streaming
+        self._wp_sent_sim_s = 0.0  # ... and the simulation time then
         self.judge = MissionJudge(mission, self.source)
         self.over = False
         self.flying = False
@@ -390,6 +391,7 @@ class GroundStation:
     def _streamed(self, newest_index: int) -> None:
         self._newest_wp = newest_index
         self._wp_sent_at = time.monotonic()
+        self._wp_sent_sim_s = self.sim_time_s
 
     def _repeat_before(self, newest_index: int) -> None:
         for back in range(1, WAYPOINT_REPEATS):  # again, the ones before it: loss made good
@@ -398,10 +400,15 @@ class GroundStation:
                                     forward=False)
 
     def _resend_newest(self) -> None:
-        """The newest way-points again once WAYPOINT_RESEND_S of wall time passed without an
-        instant (the clock stands, or runs slower than one instant per WAYPOINT_RESEND_S)."""
+        """The newest way-points again once the simulation clock has stood for WAYPOINT_RESEND_S
+        of wall time since they were streamed (lockstep: an onboard waits for a lost one). A
+        clock that moves brings the next instant and its repeats (resending on a slow host
+        doubled the way-point traffic: M = 32 flew at x0.7 instead of x1.2)."""
         if (self._newest_wp is None or self.paused or self.over
                 or time.monotonic() - self._wp_sent_at < WAYPOINT_RESEND_S):
+            return
+        if self.sim_time_s > self._wp_sent_sim_s + 1e-9:  # the clock moves
+            self._wp_sent_at, self._wp_sent_sim_s = time.monotonic(), self.sim_time_s
             return
         self._send_waypoint(self.source.at(self._newest_wp), self._flying_uavs(), forward=False)
         self._repeat_before(self._newest_wp)

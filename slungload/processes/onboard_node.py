@@ -66,6 +66,7 @@ class OnboardNode:
         self.done = False
         self.late_waypoints = 0
         self._last_beat = 0.0
+        self._supervised_at = -1.0
         self._stepped = False
         self._last_t = -1.0
         self._last_cmd = None
@@ -318,8 +319,13 @@ class OnboardNode:
 
     # -- failsafes ----------------------------------------------------------------------------
     def _supervise(self) -> None:
-        """Act on peers declared lost or heard again (wall clock)."""
-        for change in self.liveness.changes(time.monotonic()):
+        """Act on peers declared lost or heard again (wall clock; looked at every 20 ms: the
+        time-outs are seconds, the loop runs at the inner rate)."""
+        now = time.monotonic()
+        if now - self._supervised_at < 0.02:
+            return
+        self._supervised_at = now
+        for change in self.liveness.changes(now):
             if change.peer == "physics" and change.lost:
                 log(self.id, f"physics lost: no state for {change.silent_s:.1f} s; exiting")
                 self.physics_lost = True
