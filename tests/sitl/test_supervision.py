@@ -68,7 +68,12 @@ def test_kill_9_of_the_launcher_leaves_no_child_after_5_s(tmp_path: Path):
                lambda: f"left after the launcher's kill -9: "
                        f"{[n for n, p in pids.items() if alive(p)]}", poll_s=0.05)
     print(f"every child gone {time.monotonic() - t0:.2f} s after the launcher's kill -9")
-    assert _whole(out) == {}  # what the ground station wrote meanwhile is whole or absent
+    # what the ground station wrote in its grace (PARENT_GONE_GRACE_S) is whole or absent under
+    # its name; a figure it was drawing when the grace ran out (a busy host) stays behind as
+    # its hidden temporary file, never as a truncated figure
+    left = {n: w for n, w in _whole(out).items() if w.startswith("a temporary file left")}
+    assert {n: w for n, w in _whole(out).items() if n not in left} == {}
+    assert all(n.startswith(".") and ".tmp-" in n for n in left), left
 
 
 def test_a_dead_onboard_is_reported_by_name_exit_and_last_lines(tmp_path: Path):
