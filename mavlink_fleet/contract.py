@@ -209,8 +209,12 @@ def _odometry_values(msg) -> tuple[float, ...]:
 
 def parse_odometry(msg) -> VehicleTruth:
     """The truth in an ODOMETRY (FRD velocity into NED, the float32 quaternion re-normalised)."""
-    s = odometry_to_ned(np.array(_odometry_values(msg), dtype=float))
-    return VehicleTruth(msg.time_usec * 1e-6, s[0:3], s[3:6], s[6:10], s[10:13])
+    return _truth(msg.time_usec, _odometry_values(msg))
+
+
+def _truth(time_usec: int, values: tuple[float, ...]) -> VehicleTruth:
+    s = odometry_to_ned(np.array(values, dtype=float))
+    return VehicleTruth(time_usec * 1e-6, s[0:3], s[3:6], s[6:10], s[10:13])
 
 
 QUAT_NORM_TOL = 0.02  # |q|^2 of a state worth flying on is 1 within this (float32 carries 1e-7)
@@ -228,8 +232,7 @@ def parse_plausible_odometry(msg) -> VehicleTruth | None:
     _, _, _, w, x, y, z = values[:7]
     if abs(w * w + x * x + y * y + z * z - 1.0) > QUAT_NORM_TOL:
         return None
-    s = odometry_to_ned(np.array(values, dtype=float))
-    return VehicleTruth(msg.time_usec * 1e-6, s[0:3], s[3:6], s[6:10], s[10:13])
+    return _truth(msg.time_usec, values)
 
 
 _NO_CONTROLS = [0.0] * 16

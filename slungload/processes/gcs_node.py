@@ -37,9 +37,9 @@ PROGRESS_EVERY_S = 10.0  # a progress line every this much mission time
 # every outer instant the newest way-point and the ones before it, this many in all: a lost
 # datagram is made good by the next instant's, before the onboard needs it
 WAYPOINT_REPEATS = 3
-# ... and again after this much wall time without an instant: a lockstep clock stands while an
-# onboard waits for a lost way-point, so no instant comes to carry its repeat (it waited 10 s,
-# until the physics dropped the UAV from lockstep, with 20 % loss)
+# ... and again once the simulation clock has stood this long (wall time): a lockstep clock
+# stands while an onboard waits for a lost way-point, so no instant comes to carry its repeat
+# (it waited 10 s, until the physics dropped the UAV from lockstep, with 20 % loss)
 WAYPOINT_RESEND_S = 0.25
 COMMAND_RETRY_S = 0.5  # an unacknowledged command (ARM, MISSION_START, disarm) is re-sent
 DISARM_TIMEOUT_S = 5.0  # the end of the mission: disarm acknowledgements waited for this long
@@ -184,7 +184,6 @@ class GroundStation:
         self.mpc_fallback = 0
         self.sim_time_s = 0.0
         self._next_k = 0
-        self.waypoint_resends = 0
         self._newest_wp: int | None = None  # index of the newest way-point streamed
         self._wp_sent_at = 0.0  # wall clock (monotonic) of the last streaming
         self._wp_sent_sim_s = 0.0  # ... and the simulation time then
@@ -413,7 +412,6 @@ class GroundStation:
         self._send_waypoint(self.source.at(self._newest_wp), self._flying_uavs(), forward=False)
         self._repeat_before(self._newest_wp)
         self._streamed(self._newest_wp)
-        self.waypoint_resends += 1
 
     def _hold_or_continue(self) -> None:
         if not self.paused:

@@ -193,3 +193,26 @@ def test_a_ground_station_ending_between_two_polls_ends_the_run_not_reported_dea
         gate.touch()
         gcs.wait(timeout=60)
     assert polls["n"] >= 2 and supervisor.written == [] and said == []
+
+
+def test_resume_refuses_a_folder_with_no_unfinished_mission(tmp_path: Path):
+    """`slungload gcs --resume` takes over only a started, unfinished mission: a folder with no
+    event log, one whose mission never started, and one whose mission is over are refused
+    (exit 1, the folder and the reason named) before anything is bound or appended."""
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    never = tmp_path / "never"
+    never.mkdir()
+    (never / "events.jsonl").write_text('{"event": "waiting", "for": ["physics"]}\n')
+    over = tmp_path / "over"
+    over.mkdir()
+    (over / "events.jsonl").write_text('{"event": "first_waypoint", "time_s": 0.0}\n'
+                                       '{"event": "mission_over", "completed": true}\n')
+    for folder, needle in ((empty, "does not exist"), (never, "no mission was started"),
+                           (over, "is over")):
+        proc = subprocess.run([*CLI, "gcs", "--mission", "paper-obstacles", "--out",
+                               str(folder), "--resume", "--port-offset", str(free_offset())],
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 1, proc.stderr[-2000:]
+        assert needle in proc.stderr and str(folder) in proc.stderr, proc.stderr[-2000:]
+        assert not (folder / "flight.tlog").exists()  # nothing appended
