@@ -134,12 +134,18 @@ def _subplots(*args, figsize: tuple[float, float], **kwargs):
     chosen and no global state kept (Figure.savefig renders with Agg), freed with its last
     reference."""
     fig = Figure(figsize=figsize)
-    return fig, fig.subplots(*args, **kwargs)
+    axes = fig.subplots(*args, **kwargs)
+    # Fixed margins in inches, not tight_layout: measuring every label cost 0.4 of the 1.0 s
+    # the six figures took, seconds a ground station whose physics died must exit within
+    # (issue 12); the labels here are short and of known size.
+    w, h = figsize
+    fig.subplots_adjust(left=0.8 / w, right=1 - 0.2 / w, bottom=0.55 / h, top=1 - 0.4 / h,
+                        hspace=0.35 / (h / max(1, len(np.atleast_1d(axes)))))
+    return fig, axes
 
 
 def _save(fig, path: Path) -> Path:
     path = Path(path)
-    fig.tight_layout()
     with atomic_file.replacing(path) as tmp:  # a figure is whole or absent, never truncated
         fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
     return path

@@ -4,6 +4,7 @@ written whole or not at all (``atomic_file``), the data before the figures."""
 from __future__ import annotations
 
 import json
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +28,8 @@ def run_meta(mission: Mission) -> dict:
 
 
 def write_run(out_dir: Path, mission: Mission, metrics: dict, series: RunSeries,
-              extra: dict | None = None) -> Path:
+              extra: dict | None = None, beta: BetaPathsAhead | None = None) -> Path:
+    """Write the run folder; ``beta``: the beta study's paths begun ahead (else planned here)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     meta = run_meta(mission)
@@ -41,7 +43,8 @@ def write_run(out_dir: Path, mission: Mission, metrics: dict, series: RunSeries,
     atomic_file.write_text(out / "metrics.json", json.dumps(doc, indent=2) + "\n")
     draw_run(series, meta, out)
     if mission.planner is not None:
-        draw_beta_study(mission, out / "beta_study.png")
+        draw_beta_study(mission, out / "beta_study.png",
+                        paths=beta.result() if beta is not None else None)
     return out
 
 
@@ -62,12 +65,42 @@ def beta_paths(mission: Mission, betas=(1e-3, 1e-5)) -> dict[str, np.ndarray]:
     return paths
 
 
-def draw_beta_study(mission: Mission, out: Path) -> Path:
-    """Figure 7 of the paper: the reference paths for beta = 1e-3 and 1e-5 over the zones."""
+class BetaPathsAhead:
+    """``beta_paths(mission)`` planned in a background thread from the start of a flight, so a
+    ground station whose physics died writes its run folder seconds sooner (issue 12: the GCS
+    exits within 5 s; planning the two paths took 0.4-0.8 s of the ~2 s write). An error in
+    the thread is raised again by ``result``."""
+
+    def __init__(self, mission: Mission) -> None:
+        self._mission = mission
+        self._paths: dict[str, np.ndarray] | None = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._plan, name="beta-study", daemon=True)
+        self._thread.start()
+
+    def _plan(self) -> None:
+        try:
+            self._paths = beta_paths(self._mission)
+        except BaseException as err:  # noqa: BLE001 - handed to the caller of result()
+            self._error = err
+
+    def result(self) -> dict[str, np.ndarray]:
+        """The paths, waiting for the thread if it is still planning."""
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        assert self._paths is not None
+        return self._paths
+
+
+def draw_beta_study(mission: Mission, out: Path,
+                    paths: dict[str, np.ndarray] | None = None) -> Path:
+    """Figure 7 of the paper: the reference paths for beta = 1e-3 and 1e-5 over the zones
+    (``paths``: ``beta_paths(mission)`` if already planned)."""
     from slungload.figures import draw_reference_paths
 
     zones = [(np.asarray(z.centre_ne_m), z.radius_m) for z in mission.zones]
-    return draw_reference_paths(beta_paths(mission), zones, mission.world.vehicle.radius_m,
+    return draw_reference_paths(paths if paths is not None else beta_paths(mission), zones, mission.world.vehicle.radius_m,
                                 mission.formation.safety_distance_m, out,
                                 f"{mission.name}: payload reference paths by beta (Fig. 7)")
 

@@ -288,7 +288,7 @@ def main_onboard(args) -> int:
 def main_gcs(args) -> int:
     from slungload.event_log import EventLog
     from slungload.processes.gcs_node import FirstHalf, GroundStation, log
-    from slungload.run_folder import write_run
+    from slungload.run_folder import BetaPathsAhead, write_run
 
     _stop_on_sigterm()
     mission = _mission(args)
@@ -313,6 +313,7 @@ def main_gcs(args) -> int:
     forward = [contract.parse_addr(a) for a in args.forward]
     events = EventLog(out / "events.jsonl" if out is not None else None)
     gs = GroundStation(mission, link, forward=forward, events=events)
+    beta = BetaPathsAhead(mission) if out is not None and mission.planner is not None else None
     log(f"{mission.name}: listening on {link.port}, forwarding to {forward}")
     interrupted = False
     try:
@@ -343,7 +344,7 @@ def main_gcs(args) -> int:
     gs._status(force=True)
     if out is not None:
         began = time.perf_counter()
-        write_run(out, mission, doc, series)
+        write_run(out, mission, doc, series, beta=beta)
         log(f"run folder: {out} (written in {time.perf_counter() - began:.1f} s)")
     link.close()
     events.close()
