@@ -1,4 +1,4 @@
-"""``slungload bench physics|control|mission|sitl|codec``: figures, medians over repeats, one core.
+"""``slungload bench physics|control|mission|sitl|codec|onboard``: figures, medians over repeats, one core.
 
 Speed is measured here, never asserted in tests (the machines are shared and noisy)."""
 
@@ -229,5 +229,72 @@ def bench_codec(n: int = 2000) -> dict:
     return out
 
 
+def bench_onboard(n_states: int = 3000, repeats: int = 3) -> dict:
+    """One onboard process's work per state, as in lockstep SITL: an ODOMETRY datagram from a
+    real loopback socket read and parsed, liveness looked at, the step (inner loop; at every
+    outer instant the tube MPC too, in line) and its HIL_ACTUATOR_CONTROLS sent. UAV 1 of
+    paper-obstacles flies way-points 0.5 m apart from hover at 10 m, the states played back
+    at hover (the loops' cost does not depend on the values). Microseconds per state: medians
+    over ``n_states`` states, the inner-only and the outer-instant ones apart; the median of
+    ``repeats`` runs, every run's figure beside it."""
+    import socket
+
+    from mavlink_fleet import contract, transport
+    from slungload.mission import load_mission
+    from slungload.processes.onboard_node import OnboardNode
+
+    mission = load_mission("paper-obstacles")
+    dt = mission.inner.dt_s
+    inner_us, outer_us = [], []
+    for _ in range(repeats):
+        sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sink.bind(("127.0.0.1", 0))
+        sink.setblocking(False)
+        link = transport.Link(0, src_system=1, src_component=contract.COMP_ONBOARD)
+        tx = transport.Link(0, src_system=1, src_component=contract.COMP_AUTOPILOT)
+        node = OnboardNode(1, link, mpc=mission.mpc, inner=mission.inner,
+                           vehicle=mission.world.vehicle, gravity_m_s2=mission.world.gravity_m_s2,
+                           altitude_m=10.0, physics_addr=sink.getsockname(),
+                           gcs_addr=sink.getsockname(), lockstep=True)
+        node.warm_up()
+        node.armed = node.started = True
+        n_inner = round(mission.mpc.dt_s / dt)
+        n_wp = n_states // n_inner + mission.mpc.horizon + 2
+        for k in range(n_wp):
+            node.buffer.put(k * mission.mpc.dt_s, np.array([0.5 * k, 0.0]))
+        times, outer = [], []
+        try:
+            for j in range(n_states):
+                t = j * dt
+                truth = contract.VehicleTruth(t, np.array([0.0, 0.0, -10.0]), np.zeros(3),
+                                              np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+                tx.send(contract.odometry(tx.mav, truth), ("127.0.0.1", link.port))
+                outer.append(j % n_inner == 0)  # an outer instant: the MPC solves in line
+                t0 = time.perf_counter()
+                s = node._poll(1.0)
+                node._supervise()
+                if s is None:
+                    raise RuntimeError(f"bench onboard: the state of t = {t:.2f} s never came")
+                node._step(s)
+                times.append(time.perf_counter() - t0)
+                try:  # the motor commands: drained, as the physics would
+                    while sink.recv(65536):
+                        pass
+                except BlockingIOError:
+                    pass
+        finally:
+            link.close()
+            tx.close()
+            sink.close()
+        us, is_outer = np.array(times) * 1e6, np.array(outer)
+        inner_us.append(float(np.median(us[~is_outer])))
+        outer_us.append(float(np.median(us[is_outer])))
+    return {"inner_step_us": round(statistics.median(inner_us), 1),
+            "inner_step_us_runs": [round(x, 1) for x in inner_us],
+            "outer_step_us": round(statistics.median(outer_us), 1),
+            "outer_step_us_runs": [round(x, 1) for x in outer_us],
+            "states": n_states}
+
+
 BENCHES = {"physics": bench_physics, "control": bench_control, "mission": bench_mission,
-           "sitl": bench_sitl, "codec": bench_codec}
+           "sitl": bench_sitl, "codec": bench_codec, "onboard": bench_onboard}

@@ -181,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
     bench = sub.add_parser("bench", help="benchmarks that print figures")
-    bench.add_argument("what", choices=["physics", "control", "mission", "sitl", "codec"])
+    bench.add_argument("what", choices=["physics", "control", "mission", "sitl", "codec", "onboard"])
     bench.add_argument("--json", action="store_true", help="one JSON object on stdout")
     bench.set_defaults(func=_cmd_bench)
 
