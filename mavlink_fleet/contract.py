@@ -55,6 +55,7 @@ from mavlink_fleet.codec import LAYOUTS, Outgoing
 
 SYS_GCS = 255
 COMP_GCS = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
+COMP_WEB = 191  # the web view speaks as 255.191
 SYS_PAYLOAD = 100
 COMP_AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 COMP_ONBOARD = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191

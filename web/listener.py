@@ -22,7 +22,7 @@ from mavlink_fleet.contract import mavlink
 from mavlink_fleet.link_shaper import LinkShaper
 from web.state import LiveState
 
-COMP_WEB = 191  # the view speaks as 255.191 (the ground station is 255.190)
+COMP_WEB = contract.COMP_WEB  # the view speaks as 255.191 (the ground station is 255.190)
 
 
 class Listener:

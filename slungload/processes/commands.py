@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from mavlink_fleet import contract, transport
+from mavlink_fleet import contract, inbound, transport
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.link_shaper import PAIRS, LinkShaper, LinkShaping, PeerRoles
 from slungload import atomic_file
@@ -194,6 +194,8 @@ def main_physics(args) -> int:
         stats = node.stats
     log(f"stopped at t = {node.world.time_s:.2f} s after {stats.steps} steps, "
         f"{stats.missed} missed commands")
+    for why, n in node.refused.items():
+        log(f"refused {n} x {why}")
     if (report := shaper_report(link.shaper)) is not None:
         log(report)
     if args.stats:
@@ -203,7 +205,8 @@ def main_physics(args) -> int:
                "sim_time_s": node.world.time_s, "wall_s": stats.wall_s,
                "flight_sim_s": stats.steps * node.dt, "flight_wall_s": stats.flight_wall_s,
                "longest_late_steps": stats.longest_late_steps,
-               "failsafe_uavs": [int(i) for i in stats.failsafe_uavs]}
+               "failsafe_uavs": [int(i) for i in stats.failsafe_uavs],
+               "refused": stats.refused}
         if node.standin is not None:
             doc["standin"] = [{"flavour": ap.flavour, "custom_mode": ap.custom_mode_now,
                                "armed": ap.s.armed, "setpoints": ap.setpoints,
@@ -249,7 +252,9 @@ def main_onboard(args) -> int:
                            autopilot=autopilot,
                            climb_gain_1_s=mission.flight.autopilot_climb_gain_1_s,
                            max_climb_m_s=mission.flight.autopilot_max_climb_m_s,
-                           failsafe=mission.failsafe)
+                           failsafe=mission.failsafe,
+                           max_time_s=mission.physics_time_limit_s,
+                           fence=waypoint_fence(mission))
         log(i, f"compiled in {node.warm_up():.1f} s")
         if args.delay_ready_s > 0:  # fault injection (tests): a process slow to be ready
             log(i, f"delaying ready by {args.delay_ready_s:g} s")
@@ -272,6 +277,8 @@ def main_onboard(args) -> int:
     if node.bad_states:
         log(i, f"{node.bad_states} implausible states refused (not finite / not a unit "
             "quaternion)")
+    for why, n in node.refused.items():
+        log(i, f"refused {n} x {why}")
     if node.physics_lost:
         return 3
     log(i, f"done: {node.outer.mpc.soft_steps} soft, {node.outer.mpc.fallback_steps} "
@@ -283,6 +290,17 @@ def main_onboard(args) -> int:
             f"instants skipped while the solver was busy"
             + "".join(f"; error {e}" for e in node.worker.errors[:3]))
     return 0
+
+
+def waypoint_fence(mission) -> inbound.Fence:
+    """Where an onboard takes a way-point: inside the MPC's position bounds (north, east of
+    (21)'s state box) and outside every no-fly zone grown by the UAV's radius (the hard limit;
+    the planner keeps delta more)."""
+    lo, hi = mission.mpc.state_lower, mission.mpc.state_upper
+    d = mission.world.vehicle.radius_m
+    return inbound.Fence(north_m=(lo[0], hi[0]), east_m=(lo[2], hi[2]),
+                         circles=tuple((float(z.centre_ne_m[0]), float(z.centre_ne_m[1]),
+                                        float(z.radius_m + d)) for z in mission.zones))
 
 
 def main_gcs(args) -> int:

@@ -29,7 +29,7 @@ import numpy as np
 
 from common.airframe import VehicleParams
 from common.failsafe_params import FailsafeParams
-from mavlink_fleet import codec, contract, transport
+from mavlink_fleet import codec, contract, inbound, transport
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.liveness import Liveness
 from onboard.control_loop import ControlLoop, ControlStep
@@ -40,6 +40,10 @@ from onboard.mpc_params import MpcParams
 from onboard.outer_worker import OuterWorker
 from onboard.waypoint_buffer import WaypointBuffer
 
+STATE_JUMP_S = 1.0  # a state may be this far ahead of the last one taken (sim s) ...
+MAX_SPEED = 100.0  # ... plus this many sim s per wall s since (lockstep runs at 10-20x)
+WAYPOINT_SLACK_S = 10.0  # a way-point at most 2 windows + this ahead of the clock
+
 
 class OnboardNode:
     def __init__(self, uav_id: int, link: transport.Link, *, mpc: MpcParams, inner: InnerLoopParams,
@@ -47,7 +51,8 @@ class OnboardNode:
                  physics_addr: tuple[str, int], gcs_addr: tuple[str, int],
                  lockstep: bool = True, waypoint_wait_s: float = 20.0,
                  autopilot=None, climb_gain_1_s: float = 1.0,
-                 max_climb_m_s: float = 1.0, failsafe: FailsafeParams | None = None) -> None:
+                 max_climb_m_s: float = 1.0, failsafe: FailsafeParams | None = None,
+                 max_time_s: float = 1e5, fence: inbound.Fence | None = None) -> None:
         self.id = uav_id
         self.link = link
         self.mpc = mpc
@@ -86,6 +91,14 @@ class OnboardNode:
         self.physics_lost = False
         self.bad_states = 0  # states refused: not finite, or not a unit quaternion
         self._last_pos = np.array([0.0, 0.0, -altitude_m])
+        # what is taken in (mavlink_fleet.inbound): the clock's window of a state, how far
+        # ahead a way-point may be, where it may lie; what was refused, by reason
+        self.max_time_s = max_time_s
+        self.waypoint_ahead_s = (2 * mpc.horizon + 2) * mpc.dt_s + WAYPOINT_SLACK_S
+        self.fence = fence
+        self.refused: dict[str, int] = {}
+        self._heard_state_at: float | None = None  # wall time of the newest state taken
+        self._newest_state_t = -1.0  # its stamp
 
     @property
     def outer(self) -> OuterLoop:
@@ -116,53 +129,98 @@ class OnboardNode:
 
     # -- receiving ----------------------------------------------------------------------------
     def _handle(self, msg) -> contract.VehicleTruth | None:
+        """One message in: a state worth flying on (returned), a way-point or a command of the
+        ground station (acted on); anything else (another sender, a field out of range, a stamp
+        outside the clock's window: ``mavlink_fleet.inbound``) changes nothing and is counted
+        in ``refused``."""
         kind = msg.get_type()
         if kind == "ODOMETRY":
-            if msg.get_srcSystem() == self.id:
-                s = contract.parse_plausible_odometry(msg)
-                if s is None:
-                    self.bad_states += 1  # never into the integrators
-                    return None
-                self.liveness.heard("physics", time.monotonic())
-                return s
-            return None
-        if (msg.get_srcSystem() == contract.SYS_GCS
-                and msg.get_srcComponent() == contract.COMP_GCS):
+            if msg.get_srcSystem() != self.id:
+                return None  # another UAV's state (a shared socket)
+            if not inbound.odometry_from(msg, self.id):
+                self._refuse("ODOMETRY from a source not this UAV's autopilot")
+                return None
+            s = contract.parse_plausible_odometry(msg)
+            if s is None:
+                self.bad_states += 1  # never into the integrators
+                return None
+            if not self._state_time_ok(s.time_s):
+                self._refuse("ODOMETRY stamped outside the clock's window")
+                return None
+            if s.time_s > self._newest_state_t:
+                self._newest_state_t = s.time_s
+            self._heard_state_at = time.monotonic()
+            self.liveness.heard("physics", self._heard_state_at)
+            return s
+        if inbound.from_gcs(msg):
             self.liveness.heard("gcs", time.monotonic())
         tgt_sys = getattr(msg, "target_system", None)
         tgt_comp = getattr(msg, "target_component", None)
         if tgt_sys != self.id or tgt_comp not in (contract.COMP_ONBOARD, 0):
             return None  # a udpin socket fans writes out to every peer: not for us
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
-            if msg.type_mask == contract.WAYPOINT_TYPE_MASK:
-                self.buffer.put(msg.time_boot_ms * 1e-3, np.array([msg.x, msg.y]))
-        elif kind == "COMMAND_LONG":
+            wp = inbound.waypoint(msg, self.id)
+            if wp is None:
+                self._refuse("a way-point not from the ground station, or not finite")
+            elif wp.time_s > max(self._last_t, 0.0) + self.waypoint_ahead_s:
+                self._refuse(f"a way-point for t = {wp.time_s:.2f} s, more than "
+                             f"{self.waypoint_ahead_s:g} s ahead of the clock")
+            elif self.fence is not None and (why := self.fence.why_not(wp.north_m, wp.east_m)):
+                self._refuse(f"a way-point at north {wp.north_m:.1f} m, east {wp.east_m:.1f} m "
+                             f"for t = {wp.time_s:.2f} s: {why}")
+            else:
+                self.buffer.put(wp.time_s, np.array([wp.north_m, wp.east_m]))
+            return None
+        if kind == "COMMAND_LONG":
+            cmd = inbound.gcs_command(msg, self.id)
+            if cmd is None:
+                self._refuse(f"a command from {msg.get_srcSystem()}.{msg.get_srcComponent()} "
+                             "(not the ground station) or with a parameter not finite")
+                return None
             result = mavlink.MAV_RESULT_ACCEPTED
-            if msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-                self.armed = msg.param1 > 0.5
+            if cmd.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                self.armed = cmd.param1 > 0.5
                 if not self.armed:
                     self.done = True
-            elif msg.command == mavlink.MAV_CMD_MISSION_START:
+            elif cmd.command == mavlink.MAV_CMD_MISSION_START:
                 if self.armed and not self.buffer.empty and self.ready:
                     if not self.started:
                         self.mission_t0 = self.buffer.first_time_s
                     self.started = True
                 else:
                     result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-            elif msg.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
+            elif cmd.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
                 # 0: hold where it is (another UAV is lost), the way-points of the old clock
                 # forgotten; 1: go on, once the new way-points cover now (they resume it)
-                if msg.param1 < 0.5 and self.started and self.failsafe.pause(self._last_pos[:2]):
+                if cmd.param1 < 0.5 and self.started and self.failsafe.pause(self._last_pos[:2]):
                     self.buffer.clear()
                     self.control.hold_position(0, self.failsafe.hold_ne_m)
                     log(self.id, f"mission paused by the ground station at t = "
                         f"{self._last_t:.2f} s: holding")
             else:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
-            self.link.send(self.link.mav.command_ack_encode(msg.command, result, 0, 0,
+            self.link.send(self.link.mav.command_ack_encode(cmd.command, result, 0, 0,
                                                             msg.get_srcSystem(),
                                                             msg.get_srcComponent()), self.gcs)
         return None
+
+    def _state_time_ok(self, t: float) -> bool:
+        """A state's stamp within the clock's window: at most the mission's time limit, and
+        (after the first) no further ahead of the last one than the wall time since allows
+        (STATE_JUMP_S, plus MAX_SPEED x the wall seconds: a stalled onboard catches up)."""
+        if not 0.0 <= t <= self.max_time_s:
+            return False
+        if self._heard_state_at is None or t <= self._newest_state_t:
+            return True  # the first, or a re-sent or older one (the step ignores those)
+        wall = time.monotonic() - self._heard_state_at
+        return t - self._newest_state_t <= STATE_JUMP_S + MAX_SPEED * wall
+
+    def _refuse(self, why: str) -> None:
+        """Count a message refused; say why the first time for each reason, then every 100th."""
+        n = self.refused.get(why, 0) + 1
+        self.refused[why] = n
+        if n == 1 or n % 100 == 0:
+            log(self.id, f"refused {why}" + (f" ({n} so far)" if n > 1 else ""))
 
     def _poll(self, timeout_s: float) -> contract.VehicleTruth | None:
         newest = None

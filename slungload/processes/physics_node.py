@@ -35,7 +35,7 @@ import numpy as np
 
 from common.failsafe_params import FailsafeParams
 from common.frames import ned_to_body
-from mavlink_fleet import codec, contract, transport
+from mavlink_fleet import codec, contract, inbound, transport
 from mavlink_fleet.contract import mavlink
 from vehicle_sim.world import World
 
@@ -49,6 +49,7 @@ class PhysicsStats:
     flight_wall_s: float = 0.0  # from the first integrated step to the last
     longest_late_steps: int = 0  # free-running: the longest run of late commands of one UAV
     failsafe_uavs: tuple[int, ...] = ()  # UAVs (1-based) the failsafe flew at some point
+    refused: int = 0  # messages refused (another sender, out of range, stamped ahead)
 
 
 class PhysicsNode:
@@ -76,6 +77,7 @@ class PhysicsNode:
         self._late_run = np.zeros(world.config.n_uavs, dtype=int)
         self._cmd = np.zeros((self.m, 4))
         self._cmd_time = np.full(self.m, -1.0)
+        self.refused: dict[str, int] = {}  # messages refused, by reason (mavlink_fleet.inbound)
         self._step_t = 0.0  # lockstep: the time of the step waiting for its commands
         self._answered: set[int] = set()  # the UAVs whose command for it has come
         self._k = 0
@@ -162,16 +164,33 @@ class PhysicsNode:
             self._receive_standin()
         for msg, addr, _ in self.link.poll(timeout_s):
             kind = msg.get_type()
-            sysid = msg.get_srcSystem()
-            if kind in WORLD_CONTROL and getattr(msg, "target_system", 0) in (0, contract.SYS_PAYLOAD):
-                self._world_control(msg, addr)
-                continue
-            if kind == "HIL_ACTUATOR_CONTROLS" and 1 <= sysid <= self.m:
-                i = sysid - 1
-                t = msg.time_usec * 1e-6
-                if t >= self._cmd_time[i]:
-                    self._cmd[i] = msg.controls[:4]
-                    self._command_came(i, t)
+            if kind == "HIL_ACTUATOR_CONTROLS":
+                # only onboard i's, for a state already sent, finite and in [0, 1]: one forged
+                # command stamped far ahead made every real one look old (mavlink_fleet.inbound)
+                cmd = inbound.motor_command(msg, self.m, self.world.time_s)
+                if cmd is None:
+                    self._refuse("HIL_ACTUATOR_CONTROLS not from a UAV's onboard, stamped "
+                                 "ahead of the clock, or out of [0, 1]")
+                    continue
+                i = cmd.uav - 1
+                if cmd.time_s >= self._cmd_time[i]:
+                    self._cmd[i] = cmd.controls
+                    self._command_came(i, cmd.time_s)
+            elif (kind in WORLD_CONTROL
+                  and getattr(msg, "target_system", 0) in (0, contract.SYS_PAYLOAD)):
+                if inbound.from_world_controller(msg):
+                    self._world_control(msg, addr)
+                else:
+                    self._refuse(f"{kind} from {msg.get_srcSystem()}.{msg.get_srcComponent()},"
+                                 " not the ground station or the web view")
+
+    def _refuse(self, why: str) -> None:
+        """Count a message refused; say why the first time for each reason, then every 100th."""
+        n = self.refused.get(why, 0) + 1
+        self.refused[why] = n
+        self.stats.refused += 1
+        if n == 1 or n % 100 == 0:
+            log(f"refused {why}" + (f" ({n} so far)" if n > 1 else ""))
 
     def _command_came(self, i: int, t: float) -> None:
         """UAV i's command (or setpoint) stamped t is the newest; in lockstep, it may be the

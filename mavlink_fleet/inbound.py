@@ -1,0 +1,164 @@
+"""What an onboard and the physics take in, and from whom: the contract's source rules and the
+range of every field, in one place (the ground station and the web view read through
+``mavlink_fleet.events``, which holds the same rules for telemetry).
+
+    receiver     message                          only from          checked
+    onboard i    ODOMETRY                         i.1                finite, |q| ~ 1, stamp in
+                                                                     the clock's window
+                 SET_POSITION_TARGET_LOCAL_NED    255.190, to i.191  way-point mask, finite,
+                                                                     inside the fence
+                 COMMAND_LONG, HEARTBEAT          255.190            (its commands: onboard_node)
+    physics      HIL_ACTUATOR_CONTROLS            i.191, i in 1..M   finite, in [0, 1], stamped
+                                                                     at or before the step
+                 PARAM_SET, PARAM_REQUEST_READ,   255.190 (GCS),     (their ranges: the world)
+                 COMMAND_LONG                     255.191 (web view)
+
+Every function here takes a decoded message object (``mavlink_fleet.codec`` or pymavlink) and
+never raises, whatever its fields hold (a field of the wrong type, a huge integer, NaN): a
+message it cannot vouch for is None. Why a stamp has a window: one forged state or command
+stamped far ahead made every later real one look old (the receivers keep the newest), so a
+stamp is taken only near the receiver's own clock. No sockets, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from dataclasses import dataclass
+
+from mavlink_fleet import contract
+
+# a motor command is normalised to [0, 1]; the float32 of the wire carries 1 within this
+MOTOR_TOL = 1e-6
+
+
+def source(msg) -> tuple[int, int]:
+    """(system, component) of a message."""
+    return msg.get_srcSystem(), msg.get_srcComponent()
+
+
+def from_gcs(msg) -> bool:
+    return source(msg) == (contract.SYS_GCS, contract.COMP_GCS)
+
+
+def from_world_controller(msg) -> bool:
+    """The ground station or the web view: the peers that may set the wind, a gust, a pause."""
+    return source(msg) in ((contract.SYS_GCS, contract.COMP_GCS), (contract.SYS_GCS, contract.COMP_WEB))
+
+
+def _uint(x: object, bits: int) -> int | None:
+    """x as an int when it is an integer in 0 .. 2**bits - 1 (its MAVLink type), else None."""
+    try:
+        x = operator.index(x)
+    except TypeError:
+        return None
+    return x if 0 <= x < 1 << bits else None
+
+
+def _finite(x: object) -> float | None:
+    try:
+        f = float(x)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+@dataclass(frozen=True)
+class MotorCommand:
+    """UAV ``uav``'s (1-based) normalised motor commands for the state stamped ``time_s``."""
+
+    uav: int
+    time_s: float
+    controls: tuple[float, float, float, float]
+
+
+def motor_command(msg, n_uavs: int, now_s: float) -> MotorCommand | None:
+    """HIL_ACTUATOR_CONTROLS from onboard i (i.191, 1 <= i <= n_uavs) answering a state the
+    physics has sent (stamped at or before ``now_s``, its clock), the four motor commands
+    finite and in [0, 1]; else None."""
+    system, component = source(msg)
+    if component != contract.COMP_ONBOARD or not 1 <= system <= n_uavs:
+        return None
+    t_us = _uint(getattr(msg, "time_usec", None), 64)
+    if t_us is None or t_us * 1e-6 > now_s + 1e-6:
+        return None
+    try:
+        raw = msg.controls[:4]
+    except (TypeError, AttributeError):
+        return None
+    controls = tuple(_finite(c) for c in raw)
+    if len(controls) != 4 or None in controls:
+        return None
+    if not all(-MOTOR_TOL <= c <= 1.0 + MOTOR_TOL for c in controls):
+        return None
+    return MotorCommand(system, t_us * 1e-6, controls)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class Fence:
+    """Where a way-point may lie: north and east within the box (m), and outside every circle
+    (centre north, east; radius m: a no-fly zone grown by the UAV's radius)."""
+
+    north_m: tuple[float, float]
+    east_m: tuple[float, float]
+    circles: tuple[tuple[float, float, float], ...] = ()
+
+    def why_not(self, north_m: float, east_m: float) -> str | None:
+        """None when (north, east) is inside the fence, else why not."""
+        if not (self.north_m[0] <= north_m <= self.north_m[1]
+                and self.east_m[0] <= east_m <= self.east_m[1]):
+            return (f"outside the mission's region (north {self.north_m[0]:g}..{self.north_m[1]:g}"
+                    f" m, east {self.east_m[0]:g}..{self.east_m[1]:g} m)")
+        for k, (cn, ce, r) in enumerate(self.circles):
+            if math.hypot(north_m - cn, east_m - ce) < r:
+                return f"inside no-fly zone {k + 1}'s safety circle ({r:g} m)"
+        return None
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    time_s: float  # target time on the flight's clock
+    north_m: float
+    east_m: float
+
+
+def waypoint(msg, uav_id: int) -> Waypoint | None:
+    """A ground-station way-point (255.190 SET_POSITION_TARGET_LOCAL_NED with the way-point
+    mask, to uav_id.191), its position finite; else None. The fence and the time window are
+    the receiver's (it knows its clock and mission)."""
+    if not from_gcs(msg):
+        return None
+    if (getattr(msg, "target_system", None) != uav_id
+            or getattr(msg, "target_component", None) not in (contract.COMP_ONBOARD, 0)
+            or getattr(msg, "type_mask", None) != contract.WAYPOINT_TYPE_MASK):
+        return None
+    t_ms = _uint(getattr(msg, "time_boot_ms", None), 32)
+    north, east = _finite(getattr(msg, "x", None)), _finite(getattr(msg, "y", None))
+    if t_ms is None or north is None or east is None:
+        return None
+    return Waypoint(t_ms * 1e-3, north, east)
+
+
+def odometry_from(msg, uav_id: int) -> bool:
+    """An ODOMETRY from UAV uav_id's autopilot or the physics speaking for it (uav_id.1)."""
+    return source(msg) == (uav_id, contract.COMP_AUTOPILOT)
+
+
+@dataclass(frozen=True)
+class GcsCommand:
+    command: int  # MAV_CMD
+    param1: float
+
+
+def gcs_command(msg, uav_id: int) -> GcsCommand | None:
+    """A COMMAND_LONG from the ground station to uav_id.191, its param1 finite; else None."""
+    if not from_gcs(msg):
+        return None
+    if (getattr(msg, "target_system", None) != uav_id
+            or getattr(msg, "target_component", None) not in (contract.COMP_ONBOARD, 0)):
+        return None
+    command = _uint(getattr(msg, "command", None), 16)
+    param1 = _finite(getattr(msg, "param1", None))
+    if command is None or param1 is None:
+        return None
+    return GcsCommand(command, param1)
