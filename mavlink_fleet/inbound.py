@@ -162,3 +162,50 @@ def gcs_command(msg, uav_id: int) -> GcsCommand | None:
     if command is None or param1 is None:
         return None
     return GcsCommand(command, param1)
+
+
+class StampWindow:
+    """Which stamps of a stream (a state, telemetry) are taken: at most ``max_s``, and after
+    the first no further ahead of the newest taken than ``jump_s`` plus ``max_speed`` x the
+    wall seconds since it was taken (a receiver held up by a busy host catches up; lockstep
+    runs at 10-20x). Older and equal stamps pass (the receiver's own rules drop or repeat
+    them). One stamp forged far ahead is refused instead of making the real stream look old."""
+
+    def __init__(self, max_s: float, jump_s: float = 1.0, max_speed: float = 100.0) -> None:
+        self.max_s = max_s
+        self.jump_s = jump_s
+        self.max_speed = max_speed
+        self.newest_s = -math.inf
+        self._taken_wall_s: float | None = None
+
+    def admits(self, t_s: float, wall_s: float) -> bool:
+        if not 0.0 <= t_s <= self.max_s:
+            return False
+        if self._taken_wall_s is None or t_s <= self.newest_s:
+            return True
+        return t_s - self.newest_s <= self.jump_s + self.max_speed * (wall_s - self._taken_wall_s)
+
+    def take(self, t_s: float, wall_s: float) -> None:
+        """``t_s`` was taken at wall time ``wall_s``."""
+        if t_s >= self.newest_s:
+            self.newest_s = t_s
+            self._taken_wall_s = wall_s
+
+
+class Refusals:
+    """Messages refused, counted by reason (for the logs and the end-of-run summary)."""
+
+    def __init__(self) -> None:
+        self.by_reason: dict[str, int] = {}
+
+    def note(self, why: str) -> str | None:
+        """Count one; the line to log the first time for a reason and every 100th, else None."""
+        n = self.by_reason.get(why, 0) + 1
+        self.by_reason[why] = n
+        if n == 1 or n % 100 == 0:
+            return f"refused {why}" + (f" ({n} so far)" if n > 1 else "")
+        return None
+
+    @property
+    def total(self) -> int:
+        return sum(self.by_reason.values())

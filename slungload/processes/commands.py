@@ -194,7 +194,7 @@ def main_physics(args) -> int:
         stats = node.stats
     log(f"stopped at t = {node.world.time_s:.2f} s after {stats.steps} steps, "
         f"{stats.missed} missed commands")
-    for why, n in node.refused.items():
+    for why, n in node.refusals.by_reason.items():
         log(f"refused {n} x {why}")
     if (report := shaper_report(link.shaper)) is not None:
         log(report)
@@ -277,7 +277,7 @@ def main_onboard(args) -> int:
     if node.bad_states:
         log(i, f"{node.bad_states} implausible states refused (not finite / not a unit "
             "quaternion)")
-    for why, n in node.refused.items():
+    for why, n in node.refusals.by_reason.items():
         log(i, f"refused {n} x {why}")
     if node.physics_lost:
         return 3

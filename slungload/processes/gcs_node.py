@@ -25,7 +25,7 @@ import numpy as np
 from common.mpc_status import MpcStatus
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from groundstation.run_series import OuterRecorder, RunSeries
-from mavlink_fleet import contract, events, transport
+from mavlink_fleet import contract, events, inbound, transport
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.liveness import Liveness
 from slungload.event_log import EventLog, names_text
@@ -209,6 +209,8 @@ class GroundStation:
         self.disarmed: set[int] = set()
         self.physics_lost = False
         self.abort_reason: str | None = None  # the mission ended for want of a peer
+        self.telemetry_window = inbound.StampWindow(mission.physics_time_limit_s)
+        self.refusals = inbound.Refusals()  # messages refused, by reason
         self.end_ms: int | None = None  # simulation time (ms) of the mission's last instant
 
     # -- plumbing -----------------------------------------------------------------------------
@@ -217,6 +219,14 @@ class GroundStation:
 
     def _dispatch(self, msg) -> None:
         ev = events.decode(msg, self.m)
+        if isinstance(ev, TELEMETRY):
+            # the fleet's clock: one telemetry stamp forged far ahead (2^32-1 ms) ended the
+            # mission at once (mavlink_fleet.inbound.StampWindow)
+            now, t = time.monotonic(), ev.time_ms * 1e-3
+            if not self.telemetry_window.admits(t, now):
+                self._refuse(f"{type(ev).__name__} stamped outside the fleet clock's window")
+                return
+            self.telemetry_window.take(t, now)
         peer = _peer_of(ev)
         if peer is not None:
             self.liveness.heard(peer, time.monotonic())
@@ -353,6 +363,10 @@ class GroundStation:
                                  mavlink.MAV_AUTOPILOT_INVALID, state=mavlink.MAV_STATE_ACTIVE)
         for addr in [*self.onboard.values(), *self.forward]:
             self.link.send(msg, addr)
+
+    def _refuse(self, why: str) -> None:
+        if (line := self.refusals.note(why)) is not None:
+            log(line)
 
     def _supervise(self) -> None:
         """Peers declared lost or heard again: logged, in the event log; the physics lost ends

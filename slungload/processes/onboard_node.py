@@ -93,12 +93,10 @@ class OnboardNode:
         self._last_pos = np.array([0.0, 0.0, -altitude_m])
         # what is taken in (mavlink_fleet.inbound): the clock's window of a state, how far
         # ahead a way-point may be, where it may lie; what was refused, by reason
-        self.max_time_s = max_time_s
+        self.state_window = inbound.StampWindow(max_time_s, STATE_JUMP_S, MAX_SPEED)
         self.waypoint_ahead_s = (2 * mpc.horizon + 2) * mpc.dt_s + WAYPOINT_SLACK_S
         self.fence = fence
-        self.refused: dict[str, int] = {}
-        self._heard_state_at: float | None = None  # wall time of the newest state taken
-        self._newest_state_t = -1.0  # its stamp
+        self.refusals = inbound.Refusals()  # messages refused, by reason
 
     @property
     def outer(self) -> OuterLoop:
@@ -132,7 +130,7 @@ class OnboardNode:
         """One message in: a state worth flying on (returned), a way-point or a command of the
         ground station (acted on); anything else (another sender, a field out of range, a stamp
         outside the clock's window: ``mavlink_fleet.inbound``) changes nothing and is counted
-        in ``refused``."""
+        in ``refusals``."""
         kind = msg.get_type()
         if kind == "ODOMETRY":
             if msg.get_srcSystem() != self.id:
@@ -144,13 +142,12 @@ class OnboardNode:
             if s is None:
                 self.bad_states += 1  # never into the integrators
                 return None
-            if not self._state_time_ok(s.time_s):
+            now = time.monotonic()
+            if not self.state_window.admits(s.time_s, now):
                 self._refuse("ODOMETRY stamped outside the clock's window")
                 return None
-            if s.time_s > self._newest_state_t:
-                self._newest_state_t = s.time_s
-            self._heard_state_at = time.monotonic()
-            self.liveness.heard("physics", self._heard_state_at)
+            self.state_window.take(s.time_s, now)
+            self.liveness.heard("physics", now)
             return s
         if inbound.from_gcs(msg):
             self.liveness.heard("gcs", time.monotonic())
@@ -204,23 +201,9 @@ class OnboardNode:
                                                             msg.get_srcComponent()), self.gcs)
         return None
 
-    def _state_time_ok(self, t: float) -> bool:
-        """A state's stamp within the clock's window: at most the mission's time limit, and
-        (after the first) no further ahead of the last one than the wall time since allows
-        (STATE_JUMP_S, plus MAX_SPEED x the wall seconds: a stalled onboard catches up)."""
-        if not 0.0 <= t <= self.max_time_s:
-            return False
-        if self._heard_state_at is None or t <= self._newest_state_t:
-            return True  # the first, or a re-sent or older one (the step ignores those)
-        wall = time.monotonic() - self._heard_state_at
-        return t - self._newest_state_t <= STATE_JUMP_S + MAX_SPEED * wall
-
     def _refuse(self, why: str) -> None:
-        """Count a message refused; say why the first time for each reason, then every 100th."""
-        n = self.refused.get(why, 0) + 1
-        self.refused[why] = n
-        if n == 1 or n % 100 == 0:
-            log(self.id, f"refused {why}" + (f" ({n} so far)" if n > 1 else ""))
+        if (line := self.refusals.note(why)) is not None:
+            log(self.id, line)
 
     def _poll(self, timeout_s: float) -> contract.VehicleTruth | None:
         newest = None

@@ -77,7 +77,7 @@ class PhysicsNode:
         self._late_run = np.zeros(world.config.n_uavs, dtype=int)
         self._cmd = np.zeros((self.m, 4))
         self._cmd_time = np.full(self.m, -1.0)
-        self.refused: dict[str, int] = {}  # messages refused, by reason (mavlink_fleet.inbound)
+        self.refusals = inbound.Refusals()  # messages refused, by reason
         self._step_t = 0.0  # lockstep: the time of the step waiting for its commands
         self._answered: set[int] = set()  # the UAVs whose command for it has come
         self._k = 0
@@ -185,12 +185,9 @@ class PhysicsNode:
                                  " not the ground station or the web view")
 
     def _refuse(self, why: str) -> None:
-        """Count a message refused; say why the first time for each reason, then every 100th."""
-        n = self.refused.get(why, 0) + 1
-        self.refused[why] = n
+        if (line := self.refusals.note(why)) is not None:
+            log(line)
         self.stats.refused += 1
-        if n == 1 or n % 100 == 0:
-            log(f"refused {why}" + (f" ({n} so far)" if n > 1 else ""))
 
     def _command_came(self, i: int, t: float) -> None:
         """UAV i's command (or setpoint) stamped t is the newest; in lockstep, it may be the

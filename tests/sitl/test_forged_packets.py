@@ -1,0 +1,332 @@
+"""Forged packets (issue 13's table), real MAVLink bytes over loopback UDP, signing off: a
+message from a sender the contract does not name for it, or out of range, or stamped outside
+the receiver's clock, changes nothing and is counted; the real peers' messages still are taken."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from mavlink_fleet import contract, transport  # noqa: E402
+from mavlink_fleet.contract import mavlink  # noqa: E402
+from slungload.mission import load_mission  # noqa: E402
+from slungload.processes.commands import waypoint_fence  # noqa: E402
+from slungload.processes.onboard_node import OnboardNode  # noqa: E402
+
+WAIT_S = 60.0  # deadline of every wait below
+HOVER = (np.array([5.0, 5.0, -10.0]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
+
+
+@pytest.fixture(scope="module")
+def mission():
+    return load_mission("paper-obstacles")
+
+
+def _sender(system: int, component: int) -> transport.Link:
+    return transport.Link(0, src_system=system, src_component=component)
+
+
+def _waypoint(link: transport.Link, t_s: float, uav: int, ne) -> object:
+    return contract.waypoint(link.mav, t_s, uav, np.asarray(ne, dtype=float), 10.0)
+
+
+@pytest.fixture()
+def onboard(mission):
+    """Onboard 1, armed and started, with the fence of paper-obstacles and way-points for
+    20 s (slots 0..40); its physics and GCS addresses a sink socket."""
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    link = transport.Link(0, src_system=1, src_component=contract.COMP_ONBOARD)
+    node = OnboardNode(1, link, mpc=mission.mpc, inner=mission.inner,
+                       vehicle=mission.world.vehicle, gravity_m_s2=mission.world.gravity_m_s2,
+                       altitude_m=10.0, physics_addr=sink.getsockname(),
+                       gcs_addr=sink.getsockname(), lockstep=False,
+                       max_time_s=mission.physics_time_limit_s, fence=waypoint_fence(mission))
+    node.armed = node.started = True
+    for k in range(41):
+        node.buffer.put(k * mission.mpc.dt_s, np.array([5.0 + 0.2 * k, 5.0]))
+    senders: list[transport.Link] = []
+
+    def send(system: int, component: int, messages) -> None:
+        tx = _sender(system, component)
+        senders.append(tx)
+        for msg in messages(tx):
+            tx.send(msg, ("127.0.0.1", link.port))
+
+    def take(until, what: str) -> list:
+        """Poll the onboard until ``until()`` holds; the states it returned."""
+        states = []
+        deadline = time.monotonic() + WAIT_S
+        while not until():
+            assert time.monotonic() < deadline, f"never: {what}"
+            s = node._poll(0.05)
+            if s is not None:
+                states.append(s)
+        return states
+
+    yield node, send, take
+    node.control.close()
+    for tx in senders:
+        tx.close()
+    link.close()
+    sink.close()
+
+
+def test_way_points_from_another_system_take_no_slot(onboard, mission):
+    node, send, take = onboard
+    before = node.buffer.window(0.0).copy()
+    # 401 way-points "from 42.190", one per slot, 30 m off the real ones (issue 13: UAV 1
+    # went 4.9 m into a no-fly zone)
+    def forged(tx):
+        return [_waypoint(tx, k * mission.mpc.dt_s, 1, (60.0, 60.0)) for k in range(401)]
+
+    send(42, contract.COMP_GCS, forged)
+    take(lambda: node.refusals.total >= 401, "401 forged way-points refused")
+    np.testing.assert_array_equal(node.buffer.window(0.0), before)
+    # the real ground station's next way-point is taken
+    send(contract.SYS_GCS, contract.COMP_GCS,
+         lambda tx: [_waypoint(tx, 41 * mission.mpc.dt_s, 1, (13.2, 5.0))])
+    take(lambda: node.buffer.has(41), "the real way-point taken")
+    assert node.refusals.total == 401
+
+
+def test_way_points_outside_the_fence_or_far_ahead_are_refused(onboard, mission):
+    node, send, take = onboard
+    zone = mission.zones[0]
+    inside_zone = (zone.centre_ne_m[0], zone.centre_ne_m[1] + 0.5 * zone.radius_m)
+    t = 41 * mission.mpc.dt_s
+    send(contract.SYS_GCS, contract.COMP_GCS, lambda tx: [
+        _waypoint(tx, t, 1, inside_zone),
+        _waypoint(tx, t, 1, (-50.0, 5.0)),  # south of the MPC box
+        _waypoint(tx, t, 1, (5.0, 1e6)),
+        _waypoint(tx, 4e6, 1, (5.0, 5.0)),  # stamped ~46 days ahead
+        _waypoint(tx, t, 1, (math.nan, 5.0)),
+    ])
+    take(lambda: node.refusals.total >= 5, "five way-points refused")
+    assert not node.buffer.has(41)
+    reasons = " | ".join(node.refusals.by_reason)
+    assert "inside no-fly zone 1's safety circle" in reasons
+    assert "outside the mission's region" in reasons and "ahead of the clock" in reasons
+
+
+def test_a_disarm_from_a_stranger_or_with_a_nan_parameter_is_ignored(onboard):
+    node, send, take = onboard
+
+    def disarm(param1):
+        return lambda tx: [tx.mav.command_long_encode(1, contract.COMP_ONBOARD,
+                                                      mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                      param1, 0, 0, 0, 0, 0, 0)]
+
+    send(42, contract.COMP_GCS, disarm(0.0))  # issue 13: onboard 2 exited, "done"
+    send(contract.SYS_GCS, 1, disarm(0.0))  # the GCS's system, another component
+    send(contract.SYS_GCS, contract.COMP_GCS, disarm(math.nan))
+    take(lambda: node.refusals.total >= 3, "three disarms refused")
+    assert node.armed and not node.done
+    send(contract.SYS_GCS, contract.COMP_GCS, disarm(0.0))  # the ground station's own
+    take(lambda: node.done, "the real disarm obeyed")
+
+
+def test_a_state_stamped_far_ahead_does_not_poison_the_stream(onboard):
+    node, send, take = onboard
+
+    def state(t_s):
+        return lambda tx: [contract.odometry(tx.mav, contract.VehicleTruth(t_s, *HOVER))]
+
+    send(1, contract.COMP_AUTOPILOT, state(0.01))
+    assert [s.time_s for s in take(lambda: node.state_window.newest_s >= 0.01, "a state")] \
+        == [pytest.approx(0.01)]
+    node._step(contract.VehicleTruth(0.01, *HOVER))
+    # "from 1.1" stamped 1e6 s (the onboard then ignored every real state) and 5e6 s (it
+    # crashed packing time_boot_ms), one from another component, one from another UAV
+    send(1, contract.COMP_AUTOPILOT, state(1e6))
+    send(1, contract.COMP_AUTOPILOT, state(5e6))
+    send(1, contract.COMP_ONBOARD, state(0.5))
+    send(2, contract.COMP_AUTOPILOT, state(0.5))  # not refused: another UAV's, not for it
+    take(lambda: node.refusals.total >= 3, "three states refused")
+    send(1, contract.COMP_AUTOPILOT, state(0.02))
+    got = take(lambda: node.state_window.newest_s >= 0.02, "the next real state")
+    assert [s.time_s for s in got] == [pytest.approx(0.02)]
+    node._step(got[0])  # flown on; the forged ones left no trace in the clock
+    assert node._last_t == pytest.approx(0.02)
+
+
+def test_the_physics_takes_motor_commands_only_from_each_uavs_onboard(mission):
+    from slungload.processes.physics_node import PhysicsNode
+    from slungload.runner import make_world
+
+    link = transport.Link(0, src_system=1, src_component=1)
+    node = PhysicsNode(make_world(mission), link, onboard_addrs=[("127.0.0.1", 9)] * 4,
+                       gcs_addr=None)
+    senders = []
+
+    def send(system, component, t_usec, controls):
+        tx = _sender(system, component)
+        senders.append(tx)
+        tx.send(tx.mav.hil_actuator_controls_encode(t_usec, list(controls) + [0.0] * 12, 0, 0),
+                ("127.0.0.1", link.port))
+
+    def receive_until(cond, what):
+        deadline = time.monotonic() + WAIT_S
+        while not cond():
+            assert time.monotonic() < deadline, f"never: {what}"
+            node._receive(0.05)
+
+    try:
+        hover = [0.5] * 4
+        send(3, contract.COMP_ONBOARD, 0, hover)  # UAV 3's onboard, for the state at t = 0
+        receive_until(lambda: 2 in node._answered, "UAV 3's real command")
+        # issue 13: one "from 3.191", motors 0, stamped 2^63-1 felled UAV 3 for the whole run
+        send(3, contract.COMP_ONBOARD, 2**63 - 1, [0.0] * 4)
+        send(42, contract.COMP_ONBOARD, 0, [0.0] * 4)  # a system that is no UAV
+        send(3, contract.COMP_AUTOPILOT, 0, [0.0] * 4)  # the right system, not its onboard
+        send(3, contract.COMP_ONBOARD, 0, [math.nan, 0.5, 0.5, 0.5])
+        send(3, contract.COMP_ONBOARD, 0, [1.5, 0.5, 0.5, 0.5])
+        receive_until(lambda: node.refusals.total >= 5, "five commands refused")
+        np.testing.assert_allclose(node._cmd[2], hover, atol=1e-7)
+        assert node._cmd_time[2] == 0.0
+        # the wind may be set by the GCS or the web view only
+        w20 = node.world.atmosphere.config.turbulence.w20_m_s
+        tx = _sender(42, 1)
+        senders.append(tx)
+        tx.send(tx.mav.param_set_encode(contract.SYS_PAYLOAD, 1, contract.PARAM_TURBULENCE.encode(),
+                                        14.5, mavlink.MAV_PARAM_TYPE_REAL32),
+                ("127.0.0.1", link.port))
+        receive_until(lambda: node.refusals.total >= 6, "the stranger's PARAM_SET refused")
+        assert node.world.atmosphere.config.turbulence.w20_m_s == w20
+        assert node.stats.refused == 6
+    finally:
+        for tx in senders:
+            tx.close()
+        link.close()
+
+
+def test_the_ground_station_refuses_telemetry_stamped_outside_the_fleet_clock(mission):
+    from slungload.processes.gcs_node import GroundStation
+
+    link = transport.Link(0, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS)
+    try:
+        gs = GroundStation(mission, link)
+        gs._last_addr = ("127.0.0.1", 9)
+        physics = mavlink.MAVLink(None, srcSystem=contract.SYS_PAYLOAD,
+                                  srcComponent=contract.COMP_AUTOPILOT)
+        rx = mavlink.MAVLink(None)
+
+        def dispatch(t_ms: int, p) -> None:
+            msg = physics.local_position_ned_encode(t_ms, *p, 0.0, 0.0, 0.0)
+            for m in rx.parse_buffer(msg.pack(physics)):
+                gs._dispatch(m)
+
+        dispatch(500, (5.0, 5.0, -8.0))
+        # issue 13: "from 100" stamped 2^32-1 ms ended the mission at t = 15 s
+        dispatch(2**32 - 1, (100.0, 100.0, -8.0))
+        dispatch(400_000, (100.0, 100.0, -8.0))  # within the limit, but 400 s ahead
+        dispatch(600, (5.1, 5.0, -8.0))
+        assert sorted(gs.rec.load) == [500, 600]
+        assert gs.refusals.total == 2
+        assert gs.telemetry_window.newest_s == pytest.approx(0.6)
+        assert not gs.over
+    finally:
+        link.close()
+
+
+def _forgeries(ports: contract.Ports) -> list[tuple[bytes, int]]:
+    """Issue 13's forged packets that need no key to refuse (a wrong sender, a stamp off the
+    clock, a value out of range), as (datagram, port)."""
+    def pack(system, component, msg):
+        mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
+        return msg(mav).pack(mav)
+
+    out = []
+    for k in range(0, 120, 7):  # way-points "from 42.190" for slots across the flight
+        for i in range(1, 5):
+            out.append((pack(42, contract.COMP_GCS, lambda m, k=k, i=i: contract.waypoint(
+                m, k * 0.5, i, np.array([60.0, 60.0]), 10.0)), ports.onboard(i)))
+    out.append((pack(3, contract.COMP_ONBOARD, lambda m: m.hil_actuator_controls_encode(
+        2**63 - 1, [0.0] * 16, 0, 0)), ports.physics))
+    out.append((pack(42, contract.COMP_GCS, lambda m: m.command_long_encode(
+        2, contract.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)),
+        ports.onboard(2)))
+    for t_s in (1e6, 5e6):
+        out.append((pack(4, contract.COMP_AUTOPILOT, lambda m, t_s=t_s: contract.odometry(
+            m, contract.VehicleTruth(t_s, *HOVER))), ports.onboard(4)))
+    nan_velocity = (HOVER[0], np.full(3, math.nan), HOVER[2], HOVER[3])
+    out.append((pack(4, contract.COMP_AUTOPILOT, lambda m: contract.odometry(
+        m, contract.VehicleTruth(1.0, *nan_velocity))), ports.onboard(4)))
+    out.append((pack(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT,
+                     lambda m: m.local_position_ned_encode(2**32 - 1, 100.0, 100.0, -8.0,
+                                                          0, 0, 0)), ports.gcs))
+    out.append((pack(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT,
+                     lambda m: m.named_value_float_encode(700, b"tensX", 1.0)), ports.gcs))
+    out.append((pack(42, 1, lambda m: m.param_set_encode(
+        contract.SYS_PAYLOAD, 1, contract.PARAM_TURBULENCE.encode(), 14.5,
+        mavlink.MAV_PARAM_TYPE_REAL32)), ports.physics))
+    return out
+
+
+@pytest.mark.slow
+def test_a_lockstep_flight_under_forged_packets_flies_as_the_clean_one(tmp_path):
+    """Signing off: issue 13's forgeries sprayed at every process (~1,000 datagrams a second)
+    through a whole lockstep flight of the short mission: it flies as the in-process run does
+    (lockstep is exact: nothing forged got in), and every process counted what it refused."""
+    import json
+    import subprocess
+    import sys
+    import threading
+
+    from sitl_helpers import free_offset, short_mission_file
+
+    from slungload.runner import run_mission
+
+    mission_file = short_mission_file(tmp_path)
+    offset = free_offset()
+    forged = _forgeries(contract.Ports.shifted(offset))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
+                             str(mission_file), "--lockstep", "--no-web", "--json", "--out",
+                             str(out), "--port-offset", str(offset)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sent = [0]
+    stop = threading.Event()
+
+    def spray():
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        while not stop.is_set():
+            for data, port in forged:
+                sock.sendto(data, ("127.0.0.1", port))
+                sent[0] += 1
+            stop.wait(len(forged) / 1000.0)
+        sock.close()
+
+    sprayer = threading.Thread(target=spray, daemon=True)
+    sprayer.start()
+    try:
+        stdout, stderr = proc.communicate(timeout=900)
+    finally:
+        stop.set()
+        sprayer.join()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr[-3000:]
+    sitl = json.loads(stdout)
+    ref = run_mission(load_mission(mission_file))
+    print(f"\n{sent[0]} forged datagrams; SITL E_mean {sitl['e_mean_m']:.6f} / E_max "
+          f"{sitl['e_max_m']:.6f} m vs in-process {ref.metrics.e_mean_m:.6f} / "
+          f"{ref.metrics.e_max_m:.6f} m")
+    assert sitl["completed"] is True and ref.metrics.completed
+    got = np.load(out / "timeseries.npz")
+    want = ref.series.to_arrays()
+    for key in ("outer_payload_ne_m", "outer_uav_ne_m"):
+        assert got[key].shape == want[key].shape, key
+        assert float(np.max(np.abs(got[key] - want[key]))) <= 1e-3, key
+    stats = json.loads((out / "physics_stats.json").read_text())
+    assert stats["refused"] > 0 and stats["failsafe_uavs"] == []
+    logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
+    for name in ("onboard_1", "onboard_2", "onboard_4", "gcs", "physics"):
+        assert "refused" in logs[name], name
