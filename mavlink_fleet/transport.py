@@ -13,6 +13,7 @@ import time
 from mavlink_fleet.codec import parse_datagram
 from mavlink_fleet.contract import HOST, heartbeat, mavlink
 from mavlink_fleet.link_shaper import LinkShaper
+from mavlink_fleet.signing import Signing
 
 
 class TlogWriter:
@@ -71,7 +72,8 @@ class Link:
     which may drop or delay it (what the .tlog and ``sent`` count is what was handed over)."""
 
     def __init__(self, port: int, *, src_system: int, src_component: int, host: str = HOST,
-                 tlog: TlogWriter | None = None, shaper: LinkShaper | None = None) -> None:
+                 tlog: TlogWriter | None = None, shaper: LinkShaper | None = None,
+                 signing: Signing | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self.sock.bind((host, port))
@@ -80,6 +82,9 @@ class Link:
         self.mav = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self.tlog = tlog
         self.shaper = shaper  # loss and delay on what it sends (mavlink_fleet.link_shaper)
+        # MAVLink 2 signing (mavlink_fleet.signing): every frame sent signed, every frame
+        # taken in verified first; None: an unsigned link
+        self.signing = signing
         self._pending: dict[tuple[str, int], bytearray] = {}
         self._seq: dict[tuple, int] = {}  # (system, component, peer) -> next sequence number
         self.sent = 0
@@ -97,6 +102,8 @@ class Link:
         mav.seq = self._seq.get(stream, 0)
         data = msg.pack(mav)
         self._seq[stream] = (mav.seq + 1) & 0xFF
+        if self.signing is not None:
+            data = self.signing.sign(data)
         return data
 
     def send(self, msg, addr: tuple[str, int]) -> bytes:
@@ -153,6 +160,11 @@ class Link:
                 break
             except OSError:
                 continue
+            raw = data  # as it came (forwarded as it came)
+            if self.signing is not None:
+                data = self.signing.verify_all(data)  # the verified frames, unsigned
+                if not data:
+                    continue
             msgs = parse_datagram(data)  # a step's messages, fast; anything else: pymavlink
             if msgs is None:
                 # a parser of its own for each datagram: one never continues another, and a
@@ -171,7 +183,7 @@ class Link:
                 self.received += 1
                 if self.tlog is not None:  # one packet per record, as .tlog readers expect
                     self.tlog.write(m.get_msgbuf())
-                out.append((m, addr, data))
+                out.append((m, addr, raw))
         return out
 
     def close(self) -> None:
