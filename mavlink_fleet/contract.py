@@ -56,6 +56,14 @@ from mavlink_fleet.codec import LAYOUTS, Outgoing
 SYS_GCS = 255
 COMP_GCS = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 COMP_WEB = 191  # the web view speaks as 255.191
+# MAVLink 2 signing link ids (mavlink_fleet.signing: a stream is link id, system, component)
+LINK_ID_PHYSICS = 0
+LINK_ID_GCS = 250
+LINK_ID_WEB = 251
+
+
+def link_id_onboard(uav_id: int) -> int:
+    return uav_id  # 1..M (M <= 249)
 SYS_PAYLOAD = 100
 COMP_AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 COMP_ONBOARD = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191

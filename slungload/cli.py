@@ -18,6 +18,29 @@ def _print_result(result: dict, as_json: bool) -> None:
         sys.stdout.write(json.dumps(result, indent=2) + "\n")
 
 
+def _sitl_signing_key(args: argparse.Namespace) -> bytes | str | None:
+    """The launcher's signing: None (--no-signing), the key of --signing-key or
+    --signing-passphrase, or "new" (a fresh key per run)."""
+    if args.no_signing:
+        return None
+    from slungload.processes.commands import signing_key
+
+    key = signing_key(args)
+    return "new" if key is None else key
+
+
+def _cmd_keygen(args: argparse.Namespace) -> int:
+    from mavlink_fleet import signing
+
+    out = Path(args.out)
+    if out.exists():
+        raise SystemExit(f"slungload keygen: {out} exists (not overwritten)")
+    signing.write_key(out, signing.new_key())
+    print(f"slungload keygen: wrote {out} (mode 0600); give it to every process with "
+          f"--signing-key {out}", file=sys.stderr)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from slungload.bench import BENCHES
 
@@ -95,7 +118,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
                            standin=args.autopilot_standin,
                            web_port=None if args.no_web else args.port,
                            port_offset=args.port_offset, launched_unix_s=launched,
-                           link_shaping=shaping,
+                           link_shaping=shaping, signing_key=_sitl_signing_key(args),
                            log=lambda s: print(s, file=sys.stderr, flush=True))
     except SitlError as exc:
         print(f"slungload sitl: {exc}", file=sys.stderr)
@@ -218,7 +241,20 @@ def build_parser() -> argparse.ArgumentParser:
     from slungload.processes.commands import add_link_shaping_arguments
 
     add_link_shaping_arguments(st)
+    sg = st.add_argument_group("signing", "MAVLink 2 signing of every link (default: on, a "
+                               "fresh random key per run, in the run folder as signing.key)")
+    k = sg.add_mutually_exclusive_group()
+    k.add_argument("--signing-key", metavar="FILE",
+                   help="use this key file (64 hex digits: `slungload keygen`)")
+    k.add_argument("--signing-passphrase", metavar="TEXT",
+                   help="the key is SHA-256 of TEXT (MAVProxy's `signing setup TEXT`)")
+    k.add_argument("--no-signing", action="store_true",
+                   help="unsigned links (for peers that cannot sign)")
     st.set_defaults(func=_cmd_sitl)
+
+    kg = sub.add_parser("keygen", help="write a new random MAVLink 2 signing key (0600)")
+    kg.add_argument("out", help="the key file to write (64 hex digits)")
+    kg.set_defaults(func=_cmd_keygen)
 
     soak = sub.add_parser("soak", help="fault-injection soak: kill -9 the ground station at a "
                                        "random time of N runs, check that no data is lost")

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from mavlink_fleet import contract
+from mavlink_fleet import contract, signing
 from mavlink_fleet.link_shaper import LinkShaping
 from slungload import atomic_file
 from slungload.event_log import EventLog, EventTail, names_text
@@ -219,7 +219,8 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
              free_running: bool = False, standin: str | None = None,
              web_port: int | None = None, port_offset: int = 0, log=print,
              launched_unix_s: float | None = None,
-             link_shaping: LinkShaping | None = None) -> dict:
+             link_shaping: LinkShaping | None = None,
+             signing_key: bytes | None | str = "new") -> dict:
     """Fly the mission with real processes; returns the metrics object (raises SitlError if a
     process died). The clock is lockstep throttled to ``speed`` x real time (``inf``: as fast
     as the host allows), or with ``free_running`` the physics steps by the wall clock with the
@@ -238,6 +239,16 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
     common = ["--mission", str(mission_file), "--port-offset", str(port_offset), *shaping]
     if shaping:
         log(f"sitl: link shaper: {link_shaping.describe()}")
+    keyed = []  # the signing flags of every process
+    if signing_key is not None:
+        key = signing.new_key() if signing_key == "new" else signing_key
+        key_file = signing.write_key(out_dir / "signing.key", key)
+        keyed = ["--signing-key", str(key_file)]
+        common += keyed
+        log(f"sitl: MAVLink 2 signing on every link (key {key_file}, mode 0600)")
+    else:
+        log("sitl: MAVLink 2 signing off (--no-signing): any process on this host can speak "
+            "for the fleet")
     ports = contract.Ports.shifted(port_offset)
     children: list[Child] = []
     story = StoryTeller(out_dir / "events.jsonl", speed=speed, free_running=free_running,
@@ -267,7 +278,8 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
                                            f"127.0.0.1:{ports.web}",
                                            "--physics",
                                            f"127.0.0.1:{ports.physics}",
-                                           "--mission", str(mission_file), *shaping], log_dir,
+                                           "--mission", str(mission_file), *shaping, *keyed],
+                                   log_dir,
                                    essential=False))
             log(f"sitl: web view on http://127.0.0.1:{web_port}")
         ground = _spawn("gcs", gcs, log_dir)

@@ -52,7 +52,7 @@ def _announce(server, what: str) -> None:
 
 def main_web(args: argparse.Namespace) -> int:
     from slungload.mission import load_mission
-    from slungload.processes.commands import process_shaper, shaper_report
+    from slungload.processes.commands import process_shaper, process_signing, shaper_report
     from web.app import FleetView
     from web.frame import SceneInfo
     from web.listener import Listener
@@ -67,7 +67,8 @@ def main_web(args: argparse.Namespace) -> int:
     state = LiveState(info)
     shaper = process_shaper(args, "web", contract.Ports.shifted(args.port_offset),
                             mission.world.n_uavs, {physics: "physics"})
-    listener = Listener(state, listen, physics, shaper=shaper)
+    listener = Listener(state, listen, physics, shaper=shaper,
+                        signing=process_signing(args, contract.LINK_ID_WEB))
     try:
         listener.connect()  # fail before the web server starts if the port is taken
     except OSError as exc:
@@ -117,9 +118,10 @@ def add_web_commands(sub) -> None:
     w.add_argument("--physics", help="physics HOST:PORT for the controls "
                                      f"(default {contract.HOST}:{contract.PORT_PHYSICS} + offset)")
     w.add_argument("--port-offset", type=int, default=0, help="shift the default ports")
-    from slungload.processes.commands import add_link_shaping_arguments
+    from slungload.processes.commands import add_link_shaping_arguments, add_signing_arguments
 
     add_link_shaping_arguments(w)
+    add_signing_arguments(w)
     w.set_defaults(func=main_web)
 
     r = sub.add_parser("replay", help="the browser view of a finished run, with a time slider")

@@ -20,6 +20,7 @@ import threading
 from mavlink_fleet import contract, transport
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.link_shaper import LinkShaper
+from mavlink_fleet.signing import Signing
 from web.state import LiveState
 
 COMP_WEB = contract.COMP_WEB  # the view speaks as 255.191 (the ground station is 255.190)
@@ -28,9 +29,10 @@ COMP_WEB = contract.COMP_WEB  # the view speaks as 255.191 (the ground station i
 class Listener:
     def __init__(self, state: LiveState, listen: tuple[str, int],
                  physics: tuple[str, int] | None, *,
-                 shaper: LinkShaper | None = None) -> None:
+                 shaper: LinkShaper | None = None, signing: Signing | None = None) -> None:
         self.state = state
         self.shaper = shaper  # loss and delay on the controls it sends (the link shaper)
+        self.signing = signing  # MAVLink 2 signing of the fleet (None: unsigned)
         self.listen = listen
         self.physics = physics
         self._link: transport.Link | None = None
@@ -48,7 +50,7 @@ class Listener:
         """Bind the socket (separate from the constructor: no network I/O there)."""
         host, port = self.listen
         self._link = transport.Link(port, src_system=contract.SYS_GCS, src_component=COMP_WEB,
-                                    host=host, shaper=self.shaper)
+                                    host=host, shaper=self.shaper, signing=self.signing)
 
     def start(self) -> None:
         if self._link is None:

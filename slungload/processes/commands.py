@@ -4,6 +4,7 @@ another machine (give the peers' HOST:PORT)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -12,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from mavlink_fleet import contract, inbound, transport
+from mavlink_fleet import contract, inbound, signing, transport
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.link_shaper import PAIRS, LinkShaper, LinkShaping, PeerRoles
 from slungload import atomic_file
@@ -94,6 +95,39 @@ def add_link_shaping_arguments(p) -> None:
                    help=f"the links shaped: all (default) or pairs of {', '.join(PAIRS)}")
 
 
+def add_signing_arguments(p) -> None:
+    """MAVLink 2 signing flags of one process (``mavlink_fleet.signing``): with a key, every
+    frame it sends is signed and every frame it takes in must be signed with that key."""
+    g = p.add_argument_group("signing", "MAVLink 2 message signing (none of these: unsigned)")
+    k = g.add_mutually_exclusive_group()
+    k.add_argument("--signing-key", metavar="FILE",
+                   help="the key file (64 hex digits, as `slungload keygen` writes)")
+    k.add_argument("--signing-passphrase", metavar="TEXT",
+                   help="the key is SHA-256 of TEXT (MAVProxy's `signing setup TEXT`)")
+
+
+def signing_key(args) -> bytes | None:
+    """The key the flags name, or None (unsigned); SystemExit naming the flag when unusable."""
+    try:
+        if getattr(args, "signing_key", None):
+            return signing.read_key(Path(args.signing_key))
+        if getattr(args, "signing_passphrase", None) is not None:
+            return signing.key_from_passphrase(args.signing_passphrase)
+    except (OSError, ValueError) as err:
+        raise SystemExit(f"slungload: --signing-key/--signing-passphrase: {err}") from None
+    return None
+
+
+def process_signing(args, link_id: int) -> signing.Signing | None:
+    """This process's signing (its own link id), or None when the flags give no key."""
+    key = signing_key(args)
+    return None if key is None else signing.Signing(key, link_id=link_id)
+
+
+def signing_report(link) -> str | None:
+    return None if link.signing is None else link.signing.stats.summary()
+
+
 def link_shaping(args) -> LinkShaping:
     """The validated shaper config of the flags (ValueError naming the flag and its range)."""
     return LinkShaping(loss_pct=args.link_loss, latency_ms=args.link_latency_ms,
@@ -146,7 +180,8 @@ def main_physics(args) -> int:
     shaper = process_shaper(args, "physics", ports, mission.world.n_uavs,
                             {gcs: "gcs", **{a: "onboard" for a in onboard}})
     link = transport.Link(ports.physics, src_system=1, src_component=contract.COMP_AUTOPILOT,
-                          host=host, shaper=shaper)
+                          host=host, shaper=shaper,
+                          signing=process_signing(args, contract.LINK_ID_PHYSICS))
     resend = {}  # lockstep: a step's state is re-sent after this long without every answer
     if shaper is not None and shaper.shaping.applies("physics", "onboard"):
         # shaped onboard links: soon after the round trip the shaper adds (a lost state or
@@ -198,6 +233,8 @@ def main_physics(args) -> int:
         log(f"refused {n} x {why}")
     if (report := shaper_report(link.shaper)) is not None:
         log(report)
+    if (report := signing_report(link)) is not None:
+        log(report)
     if args.stats:
         doc = {"steps": stats.steps, "missed": stats.missed, "n_uavs": mission.world.n_uavs,
                "free_running": bool(args.free_running),
@@ -206,7 +243,9 @@ def main_physics(args) -> int:
                "flight_sim_s": stats.steps * node.dt, "flight_wall_s": stats.flight_wall_s,
                "longest_late_steps": stats.longest_late_steps,
                "failsafe_uavs": [int(i) for i in stats.failsafe_uavs],
-               "refused": stats.refused}
+               "refused": stats.refused,
+               "signing": (None if link.signing is None
+                           else dataclasses.asdict(link.signing.stats))}
         if node.standin is not None:
             doc["standin"] = [{"flavour": ap.flavour, "custom_mode": ap.custom_mode_now,
                                "armed": ap.s.armed, "setpoints": ap.setpoints,
@@ -229,7 +268,8 @@ def main_onboard(args) -> int:
     shaper = process_shaper(args, "onboard", ports, mission.world.n_uavs,
                             {physics: "physics", gcs: "gcs"})
     link = transport.Link(ports.onboard(i), src_system=i, src_component=contract.COMP_ONBOARD,
-                          host=args.host, shaper=shaper)
+                          host=args.host, shaper=shaper,
+                          signing=process_signing(args, contract.link_id_onboard(i)))
     autopilot = None
     if args.autopilot:
         os.environ.setdefault("MAVLINK20", "1")  # mavutil reads it on import: MAVLink 2
@@ -273,6 +313,8 @@ def main_onboard(args) -> int:
         return 143
     finally:
         if (report := shaper_report(link.shaper)) is not None:
+            log(i, report)
+        if (report := signing_report(link)) is not None:
             log(i, report)
     if node.bad_states:
         log(i, f"{node.bad_states} implausible states refused (not finite / not a unit "
@@ -327,7 +369,8 @@ def main_gcs(args) -> int:
         tlog = transport.TlogWriter(str(out / "flight.tlog"))
     link = transport.Link(ports.gcs, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS,
                           host=args.host, tlog=tlog,
-                          shaper=process_shaper(args, "gcs", ports, mission.world.n_uavs))
+                          shaper=process_shaper(args, "gcs", ports, mission.world.n_uavs),
+                          signing=process_signing(args, contract.LINK_ID_GCS))
     forward = [contract.parse_addr(a) for a in args.forward]
     events = EventLog(out / "events.jsonl" if out is not None else None)
     gs = GroundStation(mission, link, forward=forward, events=events)
@@ -346,6 +389,10 @@ def main_gcs(args) -> int:
         log("interrupted: writing what was flown")
     if (report := shaper_report(link.shaper)) is not None:  # before the slow writes
         log(report)
+    if (report := signing_report(link)) is not None:
+        log(report)
+    for why, n in gs.refusals.by_reason.items():
+        log(f"refused {n} x {why}")
     if interrupted and not gs.rec.series(gs.t0).time_s.size:  # nothing flown to measure
         log("interrupted before any telemetry: no run folder")
         events.write("mission_over", sim_s=None, completed=False,
@@ -397,6 +444,7 @@ def add_process_commands(sub) -> None:
                    help="vehicle and payload telemetry to the ground station, Hz (must divide "
                         f"the inner rate and the outer step; default {contract.TELEMETRY_HZ:g})")
     add_link_shaping_arguments(p)
+    add_signing_arguments(p)
     p.set_defaults(func=main_physics)
 
     o = sub.add_parser("onboard", help="one UAV's onboard process")
@@ -417,6 +465,7 @@ def add_process_commands(sub) -> None:
     o.add_argument("--baud", type=int, default=921600, help="serial baud rate")
     o.add_argument("--port-offset", type=int, default=0)
     add_link_shaping_arguments(o)
+    add_signing_arguments(o)
     o.set_defaults(func=main_onboard)
 
     g = sub.add_parser("gcs", help="the ground station process (planner, fleet, metrics)")
@@ -433,4 +482,5 @@ def add_process_commands(sub) -> None:
     g.add_argument("--json", action="store_true")
     g.add_argument("--port-offset", type=int, default=0)
     add_link_shaping_arguments(g)
+    add_signing_arguments(g)
     g.set_defaults(func=main_gcs)

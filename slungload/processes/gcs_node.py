@@ -339,7 +339,9 @@ class GroundStation:
             if to_onboard:
                 self._send(msg, i)
             for addr in self.forward if forward else ():  # viewers see the references too
-                self.link.send_raw(msg.get_msgbuf(), addr, log=False)
+                data = (msg.get_msgbuf() if self.link.signing is None  # the bytes sent
+                        else self.link.pack(msg, addr))  # signed anew on the viewer's stream
+                self.link.send_raw(data, addr, log=False)
         self._status()
 
     def _flying_uavs(self) -> set[int]:
