@@ -289,8 +289,8 @@ def test_a_lockstep_flight_under_forged_packets_flies_as_the_clean_one(tmp_path)
     forged = _forgeries(contract.Ports.shifted(offset))
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
-                             str(mission_file), "--lockstep", "--no-web", "--json", "--out",
-                             str(out), "--port-offset", str(offset)],
+                             str(mission_file), "--lockstep", "--no-web", "--no-signing",
+                             "--json", "--out", str(out), "--port-offset", str(offset)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sent = [0]
     stop = threading.Event()
@@ -330,3 +330,110 @@ def test_a_lockstep_flight_under_forged_packets_flies_as_the_clean_one(tmp_path)
     logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
     for name in ("onboard_1", "onboard_2", "onboard_4", "gcs", "physics"):
         assert "refused" in logs[name], name
+
+
+def _forgeries_from_the_right_sources(ports: contract.Ports) -> list[tuple[bytes, int]]:
+    """What only a key tells from the real thing: packets "from" the very peers the contract
+    names, in range and on the clock (motors off for UAV 3 now, a disarm "from the GCS", the
+    fleet's heartbeats, a way-point 20 m off)."""
+    def pack(system, component, msg):
+        mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
+        return msg(mav).pack(mav)
+
+    out = []
+    for k in range(0, 60):
+        out.append((pack(3, contract.COMP_ONBOARD, lambda m, k=k: m.hil_actuator_controls_encode(
+            int(k * 0.5e6), [0.0] * 16, 0, 0)), ports.physics))
+        out.append((pack(contract.SYS_GCS, contract.COMP_GCS, lambda m, k=k: contract.waypoint(
+            m, k * 0.5, 1, np.array([10.0, 30.0]), 10.0)), ports.onboard(1)))
+    out.append((pack(contract.SYS_GCS, contract.COMP_GCS, lambda m: m.command_long_encode(
+        2, contract.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)),
+        ports.onboard(2)))
+    for i in range(1, 5):
+        out.append((pack(i, contract.COMP_ONBOARD, lambda m: contract.heartbeat(
+            m, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+            state=mavlink.MAV_STATE_STANDBY)), ports.gcs))
+    return out
+
+
+@pytest.mark.slow
+def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_path):
+    """Signing on (the default): every forgery unsigned, the same signed with a wrong key, and
+    the fleet's own datagrams replayed (taken from the ground station's forward port) are
+    sprayed at every process through a lockstep flight of the short mission: it flies as the
+    in-process run does, and every process counted them as unsigned, bad-signature, replayed."""
+    import json
+    import subprocess
+    import sys
+    import threading
+
+    from sitl_helpers import free_offset, short_mission_file
+
+    from mavlink_fleet import signing
+    from slungload.runner import run_mission
+
+    mission_file = short_mission_file(tmp_path)
+    offset = free_offset()
+    ports = contract.Ports.shifted(offset)
+    forged = _forgeries(ports) + _forgeries_from_the_right_sources(ports)
+    wrong = signing.Signing(signing.new_key(), link_id=7)
+    wrong_key = [(wrong.sign_all(data), port) for data, port in forged]
+    capture = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the forward, as a viewer
+    capture.bind(("127.0.0.1", ports.gcs_forward))
+    capture.settimeout(0.2)
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
+                             str(mission_file), "--lockstep", "--no-web", "--json", "--out",
+                             str(out), "--port-offset", str(offset)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sent = {"unsigned": 0, "wrong key": 0, "replayed": 0}
+    stop = threading.Event()
+
+    def spray():
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        targets = [ports.physics, ports.gcs] + [ports.onboard(i) for i in range(1, 5)]
+        while not stop.is_set():
+            for (data, port), (bad, _) in zip(forged, wrong_key, strict=True):
+                sock.sendto(data, ("127.0.0.1", port))
+                sock.sendto(bad, ("127.0.0.1", port))
+            sent["unsigned"] += len(forged)
+            sent["wrong key"] += len(wrong_key)
+            try:  # the fleet's real, signed datagrams, sent again to everyone
+                real = capture.recv(65536)
+                for port in targets:
+                    sock.sendto(real, ("127.0.0.1", port))
+                sent["replayed"] += len(targets)
+            except TimeoutError:
+                pass
+            stop.wait(2 * len(forged) / 1000.0)
+        sock.close()
+
+    sprayer = threading.Thread(target=spray, daemon=True)
+    sprayer.start()
+    try:
+        stdout, stderr = proc.communicate(timeout=900)
+    finally:
+        stop.set()
+        sprayer.join()
+        capture.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr[-3000:]
+    sitl = json.loads(stdout)
+    ref = run_mission(load_mission(mission_file))
+    print(f"\nsprayed {sent}; SITL E_mean {sitl['e_mean_m']:.6f} / E_max {sitl['e_max_m']:.6f} m "
+          f"vs in-process {ref.metrics.e_mean_m:.6f} / {ref.metrics.e_max_m:.6f} m")
+    assert sitl["completed"] is True and ref.metrics.completed
+    got, want = np.load(out / "timeseries.npz"), ref.series.to_arrays()
+    for key in ("outer_payload_ne_m", "outer_uav_ne_m"):
+        assert got[key].shape == want[key].shape, key
+        assert float(np.max(np.abs(got[key] - want[key]))) <= 1e-3, key
+    stats = json.loads((out / "physics_stats.json").read_text())
+    assert stats["signing"]["unsigned"] > 0 and stats["signing"]["bad_signature"] > 0
+    assert stats["signing"]["replayed"] > 0
+    assert stats["refused"] == 0  # nothing forged got as far as the contract's checks
+    for name in ("onboard_1", "onboard_2", "gcs"):
+        text = (out / "logs" / f"{name}.log").read_text()
+        line = next(ln for ln in text.splitlines() if "signing:" in ln)
+        print(f"  {line}")
+        assert "refused 0 unsigned" not in line and " 0 with a bad signature" not in line, line
