@@ -166,11 +166,17 @@ def outcome_lines(metrics: dict, run_dir: Path) -> list[str]:
 def _cmd_soak(args: argparse.Namespace) -> int:
     import time
 
-    from slungload.soak import soak_kill_gcs
-
     out = Path(args.out) if args.out else Path("runs") / f"soak-{args.what}-{time.strftime('%Y%m%d-%H%M%S')}"
-    summary = soak_kill_gcs(args.runs, out, seed=args.seed,
-                            log=lambda s: print(s, file=sys.stderr, flush=True))
+    say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    if args.what == "fuzz":
+        from slungload.fuzz_soak import soak_fuzz
+
+        summary = soak_fuzz(args.messages, out, rate_hz=args.rate, seed=args.seed,
+                            mission=args.mission, log=say)
+    else:
+        from slungload.soak import soak_kill_gcs
+
+        summary = soak_kill_gcs(args.runs, out, seed=args.seed, log=say)
     if args.json:
         _print_result(summary, True)
     else:
@@ -256,10 +262,18 @@ def build_parser() -> argparse.ArgumentParser:
     kg.add_argument("out", help="the key file to write (64 hex digits)")
     kg.set_defaults(func=_cmd_keygen)
 
-    soak = sub.add_parser("soak", help="fault-injection soak: kill -9 the ground station at a "
-                                       "random time of N runs, check that no data is lost")
-    soak.add_argument("what", choices=["kill-gcs"])
-    soak.add_argument("--runs", type=int, default=20, help="how many runs (default 20)")
+    soak = sub.add_parser("soak", help="fault-injection soaks: kill-gcs (kill -9 the ground "
+                                       "station at a random time of N runs, check that no data "
+                                       "is lost), fuzz (random valid-CRC messages at every "
+                                       "process of a flying fleet)")
+    soak.add_argument("what", choices=["kill-gcs", "fuzz"])
+    soak.add_argument("--runs", type=int, default=20, help="kill-gcs: how many runs (default 20)")
+    soak.add_argument("--messages", type=int, default=1_000_000,
+                      help="fuzz: valid-CRC random messages to send in all (default 1,000,000)")
+    soak.add_argument("--rate", type=float, default=1000.0,
+                      help="fuzz: datagrams a second (default 1000)")
+    soak.add_argument("--mission", default="paper-obstacles",
+                      help="fuzz: the mission flown (built-in name or TOML file)")
     soak.add_argument("--seed", type=int, help="seed of the kill times")
     soak.add_argument("--out", help="where the runs go (default runs/soak-WHAT-TIME)")
     soak.add_argument("--json", action="store_true", help="one JSON object on stdout")
