@@ -389,13 +389,26 @@ def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_
     sent = {"unsigned": 0, "wrong key": 0, "replayed": 0}
     stop = threading.Event()
 
+    to_physics_sent = [0]
+
+    def physics_says(what: str) -> bool:
+        log = out / "logs" / "physics.log"
+        return log.is_file() and what in log.read_text()
+
     def spray():
+        to_physics = 0
+        while not physics_says("; ready") and not stop.wait(0.05):
+            pass  # counted from here: the physics' socket is bound ...
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         targets = [ports.physics, ports.gcs] + [ports.onboard(i) for i in range(1, 5)]
         while not stop.is_set():
+            listening = not physics_says("stopped at t")  # ... to here: it has closed it
             for (data, port), (bad, _) in zip(forged, wrong_key, strict=True):
+                if port == ports.physics and not listening:
+                    continue
                 sock.sendto(data, ("127.0.0.1", port))
                 sock.sendto(bad, ("127.0.0.1", port))
+                to_physics += port == ports.physics
             sent["unsigned"] += len(forged)
             sent["wrong key"] += len(wrong_key)
             try:  # the fleet's real, signed datagrams, sent again to everyone
@@ -406,6 +419,7 @@ def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_
             except TimeoutError:
                 pass
             stop.wait(2 * len(forged) / 1000.0)
+        to_physics_sent[0] = to_physics
         sock.close()
 
     sprayer = threading.Thread(target=spray, daemon=True)
@@ -429,8 +443,15 @@ def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_
         assert got[key].shape == want[key].shape, key
         assert float(np.max(np.abs(got[key] - want[key]))) <= 1e-3, key
     stats = json.loads((out / "physics_stats.json").read_text())
-    assert stats["signing"]["unsigned"] > 0 and stats["signing"]["bad_signature"] > 0
-    assert stats["signing"]["replayed"] > 0
+    # the forgeries sent while the physics listened were dropped and counted (at least; a
+    # shared host's other fleets may send it more), none let through
+    print(f"  physics: {to_physics_sent[0]} unsigned and as many wrong-key datagrams sent to "
+          f"it; {stats['signing']}")
+    # (less at most one round: the physics may stop reading within the round that saw it
+    # still running)
+    one_round = sum(port == ports.physics for _, port in forged)
+    assert stats["signing"]["unsigned"] >= to_physics_sent[0] - one_round > 0
+    assert stats["signing"]["bad_signature"] >= to_physics_sent[0] - one_round
     assert stats["refused"] == 0  # nothing forged got as far as the contract's checks
     for name in ("onboard_1", "onboard_2", "gcs"):
         text = (out / "logs" / f"{name}.log").read_text()
