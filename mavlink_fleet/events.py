@@ -25,7 +25,7 @@ Anything else is None: another message type, a source the contract does not name
 message (a system outside 1..n_uavs, another component), a name that is not the contract's
 ("tensX", "tens0", "tens5" with 4 UAVs), a number that is not finite (NaN, inf) or out of its
 range (a negative W20, count or solve time; an integer outside its MAVLink type), a quaternion
-of zero norm, an MPC status code that is none. ``decode`` never raises, whatever the fields of
+off unit norm, an MPC status code that is none. ``decode`` never raises, whatever the fields of
 the message object hold (bytes or str names, huge integers, None): the guards are here and
 nowhere else. No sockets, no I/O. Vectors are tuples of floats (values, hashable).
 """
@@ -95,7 +95,7 @@ class VehiclePosition:
 @dataclass(frozen=True, slots=True)
 class VehicleAttitude:
     """UAV ``uav``'s body(FRD)-to-NED quaternion as sent (i.1 ATTITUDE_QUATERNION): finite, of
-    norm at least 1e-6 (not re-normalised)."""
+    unit norm (|q|^2 within contract.QUAT_NORM_TOL of 1; not re-normalised)."""
 
     uav: int
     time_ms: int
@@ -302,8 +302,10 @@ def _attitude_quaternion(msg, system: int, component: int, n_uavs: int):
     q = _vector(msg, ("q1", "q2", "q3", "q4"))
     if uav is None or t_ms is None or q is None:
         return None
-    norm = math.hypot(*q)
-    if not (math.isfinite(norm) and norm >= 1e-6):
+    # a unit quaternion, as ODOMETRY's (contract.QUAT_NORM_TOL on |q|^2): a value that is no
+    # rotation would be taken for one (a fuzzed (0.001, 5, 0, 0) read as a 180 deg tilt)
+    norm2 = math.fsum(x * x for x in q)
+    if not (math.isfinite(norm2) and abs(norm2 - 1.0) <= contract.QUAT_NORM_TOL):
         return None
     return VehicleAttitude(uav, t_ms, q)
 

@@ -209,3 +209,37 @@ class Refusals:
     @property
     def total(self) -> int:
         return sum(self.by_reason.values())
+
+
+class TelemetryGate:
+    """Which telemetry samples a ground station records, per stream (a vehicle's position, the
+    payload's, an attitude): not older than the stream's newest by more than ``max_age_s`` (the
+    physics sends each sample once, in order: an old stamp is a replay or a forgery, e.g. t = 0
+    mid-flight), and a position within ``speed_m_s`` x the time since the newest plus
+    ``slack_m`` of it (nothing flown here moves 50 m/s). The first sample of a stream seeds it.
+    Signing is what tells a forger from the physics; this keeps a stray value out of the
+    metrics when a link is unsigned."""
+
+    def __init__(self, max_age_s: float = 1.0, speed_m_s: float = 50.0,
+                 slack_m: float = 2.0) -> None:
+        self.max_age_s = max_age_s
+        self.speed_m_s = speed_m_s
+        self.slack_m = slack_m
+        self._newest: dict[object, tuple[float, tuple[float, ...] | None]] = {}
+
+    def admits(self, stream: object, t_s: float,
+               position_m: tuple[float, ...] | None = None) -> bool:
+        """Whether to take the sample (and if so it is taken: the stream's newest moves on)."""
+        last = self._newest.get(stream)
+        if last is not None:
+            t0, p0 = last
+            if t_s < t0 - self.max_age_s:
+                return False
+            if position_m is not None and p0 is not None:
+                reach = self.speed_m_s * abs(t_s - t0) + self.slack_m
+                if math.dist(position_m, p0) > reach:
+                    return False
+            if t_s < t0:
+                return True  # in the window, older: taken, the newest stays
+        self._newest[stream] = (t_s, position_m)
+        return True

@@ -210,6 +210,7 @@ class GroundStation:
         self.physics_lost = False
         self.abort_reason: str | None = None  # the mission ended for want of a peer
         self.telemetry_window = inbound.StampWindow(mission.physics_time_limit_s)
+        self.telemetry_gate = inbound.TelemetryGate()
         self.refusals = inbound.Refusals()  # messages refused, by reason
         self.end_ms: int | None = None  # simulation time (ms) of the mission's last instant
 
@@ -225,6 +226,10 @@ class GroundStation:
             now, t = time.monotonic(), ev.time_ms * 1e-3
             if not self.telemetry_window.admits(t, now):
                 self._refuse(f"{type(ev).__name__} stamped outside the fleet clock's window")
+                return
+            if not self.telemetry_gate.admits(*_stream_of(ev)):
+                self._refuse(f"{type(ev).__name__} out of its stream (older than the newest "
+                             "by over 1 s, or a position too far from it)")
                 return
             self.telemetry_window.take(t, now)
         peer = _peer_of(ev)
@@ -741,6 +746,21 @@ class GroundStation:
 
 TELEMETRY = (events.PayloadPosition, events.VehiclePosition, events.VehicleAttitude,
              events.WireTension)
+
+
+def _stream_of(ev) -> tuple[object, float, tuple[float, ...] | None]:
+    """(stream, time s, position or None) of a telemetry event, for the TelemetryGate."""
+    t = ev.time_ms * 1e-3
+    match ev:
+        case events.PayloadPosition(position_ned_m=p):
+            return ("payload",), t, p
+        case events.VehiclePosition(uav=i, position_ned_m=p):
+            return ("uav", i), t, p
+        case events.VehicleAttitude(uav=i):
+            return ("attitude", i), t, None
+        case events.WireTension(wire=i):
+            return ("tension", i), t, None
+    return (type(ev).__name__,), t, None
 
 
 def _peer_of(ev) -> str | None:

@@ -235,7 +235,8 @@ def test_the_fleet_size_is_the_callers():
 
 
 @pytest.mark.parametrize("q", [(0.0, 0.0, 0.0, 0.0), (math.nan, 0.0, 0.0, 1.0),
-                               (1.0, math.inf, 0.0, 0.0), (1e-7, 0.0, 0.0, 0.0)])
+                               (1.0, math.inf, 0.0, 0.0), (1e-7, 0.0, 0.0, 0.0),
+                               (0.001, 5.0, 0.0, 0.0), (0.9, 0.0, 0.0, 0.0)])
 def test_a_quaternion_that_is_no_rotation(q):
     msg = contract.attitude_quaternion(ENC, 1.0, np.array(q), np.zeros(3))
     assert decoded(msg, 1, AUTOPILOT) is None

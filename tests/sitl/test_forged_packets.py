@@ -458,3 +458,43 @@ def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_
         line = next(ln for ln in text.splitlines() if "signing:" in ln)
         print(f"  {line}")
         assert "refused 0 unsigned" not in line and " 0 with a bad signature" not in line, line
+
+
+def test_the_ground_station_keeps_stray_telemetry_out_of_its_streams(mission):
+    """Signing off, values a fuzzer hits (the soak found them: a run judged failed on "tilt
+    180 deg" from one stray ATTITUDE_QUATERNION): a sample stamped 0 mid-flight, a position
+    100 m off the stream, a quaternion that is no rotation. The real stream goes on."""
+    from slungload.processes.gcs_node import GroundStation
+
+    link = transport.Link(0, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS)
+    try:
+        gs = GroundStation(mission, link)
+        gs._last_addr = ("127.0.0.1", 9)
+        uav = mavlink.MAVLink(None, srcSystem=2, srcComponent=contract.COMP_AUTOPILOT)
+        rx = mavlink.MAVLink(None)
+
+        def position(t_ms, north):
+            for m in rx.parse_buffer(uav.local_position_ned_encode(
+                    t_ms, north, 5.0, -10.0, 0, 0, 0).pack(uav)):
+                gs._dispatch(m)
+
+        def attitude(t_ms, q):
+            for m in rx.parse_buffer(uav.attitude_quaternion_encode(
+                    t_ms, *q, 0.0, 0.0, 0.0).pack(uav)):
+                gs._dispatch(m)
+
+        for k in range(0, 3001, 20):  # 3 s of UAV 2 flying north at 1 m/s
+            position(k, 5.0 + k * 1e-3)
+            attitude(k, (1.0, 0.0, 0.0, 0.0))
+        position(0, 80.0)  # stamped 0, mid-flight
+        position(3020, 108.0)  # 100 m off where it was 20 ms ago
+        attitude(3020, (0.001, 5.0, 0.0, 0.0))  # read as a 180 deg tilt
+        attitude(0, (0.0, 1.0, 0.0, 0.0))  # a unit quaternion, but stamped 0: a 180 deg tilt
+        assert gs.refusals.total == 3  # the fourth is no rotation: decoded to nothing
+        position(3040, 8.04)
+        assert gs.rec.pos[0][1][0] == pytest.approx(5.0)  # t = 0 as the real stream had it
+        assert gs.rec.pos[3040][1][0] == pytest.approx(8.04)
+        assert 3020 not in gs.rec.pos or np.isnan(gs.rec.pos[3020][1][0])
+        assert gs.rec.quat[0][1][0] == pytest.approx(1.0)
+    finally:
+        link.close()
