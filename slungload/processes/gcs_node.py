@@ -218,8 +218,8 @@ class GroundStation:
     def _send(self, msg, i: int) -> None:
         self.link.send(msg, self.onboard[i])
 
-    def _dispatch(self, msg) -> None:
-        ev = events.decode(msg, self.m)
+    def _dispatch(self, msg, ev=None) -> None:
+        ev = events.decode(msg, self.m) if ev is None else ev
         if isinstance(ev, TELEMETRY):
             # the fleet's clock: one telemetry stamp forged far ahead (2^32-1 ms) ended the
             # mission at once (mavlink_fleet.inbound.StampWindow)
@@ -321,12 +321,15 @@ class GroundStation:
         self._heartbeat()
         forwarded = None
         for msg, addr, raw in self.link.poll(timeout_s):
-            if raw is not forwarded:  # each datagram as it came (a step's telemetry is one)
+            ev = events.decode(msg, self.m)
+            # to the viewers, each datagram as it came (a step's telemetry is one), once one
+            # of its messages is the fleet's: a stranger's datagrams go no further
+            if raw is not forwarded and _peer_of(ev) is not None:
                 forwarded = raw
                 for fwd in self.forward:
                     self.link.send_raw(raw, fwd, log=False)
             self._last_addr = addr
-            self._dispatch(msg)
+            self._dispatch(msg, ev)
         # after the socket is read: a GCS that was itself held up (a busy host, a long plan)
         # must not take the datagrams waiting for it as silence
         self._supervise()

@@ -498,3 +498,39 @@ def test_the_ground_station_keeps_stray_telemetry_out_of_its_streams(mission):
         assert gs.rec.quat[0][1][0] == pytest.approx(1.0)
     finally:
         link.close()
+
+
+def test_the_ground_station_forwards_only_the_fleets_datagrams(mission):
+    """A stranger's datagram goes no further than the ground station (with signing off a
+    fuzzer's pause "from 255.190" reached another fleet's physics through the forward)."""
+    from slungload.processes.gcs_node import GroundStation
+
+    viewer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    viewer.bind(("127.0.0.1", 0))
+    viewer.settimeout(WAIT_S)
+    link = transport.Link(0, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS)
+    senders = []
+    try:
+        gs = GroundStation(mission, link, forward=[viewer.getsockname()])
+        for system, component in ((42, 1), (contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT)):
+            tx = _sender(system, component)
+            senders.append(tx)
+            tx.send(tx.mav.local_position_ned_encode(500, 5.0, 5.0, -8.0, 0, 0, 0),
+                    ("127.0.0.1", link.port))
+        deadline = time.monotonic() + WAIT_S
+        while gs.link.received < 2:
+            assert time.monotonic() < deadline, "the two datagrams never came"
+            gs._pump(0.05)
+        viewer.settimeout(0.5)
+        seen = []  # what reached the viewer, the ground station's own heartbeats aside
+        with pytest.raises(TimeoutError):
+            while True:
+                seen += [(m.get_srcSystem(), m.get_type())
+                         for m in mavlink.MAVLink(None).parse_buffer(viewer.recv(65536))
+                         if m.get_srcSystem() != contract.SYS_GCS]
+        assert seen == [(contract.SYS_PAYLOAD, "LOCAL_POSITION_NED")]
+    finally:
+        for tx in senders:
+            tx.close()
+        link.close()
+        viewer.close()
