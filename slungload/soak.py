@@ -107,6 +107,12 @@ def check_file(path: Path) -> str | None:
             image.imread(path)
         elif kind == ".toml":
             tomllib.loads(path.read_text())
+        elif kind == ".key":  # the run's signing key: whole, and only its owner's
+            from mavlink_fleet.signing import read_key
+
+            read_key(path)
+            if path.stat().st_mode & 0o077:
+                return f"readable by others (mode {path.stat().st_mode & 0o777:o})"
         elif kind in (".log", ".tlog"):  # streams (the tlog is checked by read_tlog)
             return None
         else:

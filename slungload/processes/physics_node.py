@@ -178,7 +178,8 @@ class PhysicsNode:
                     self._command_came(i, cmd.time_s)
             elif (kind in WORLD_CONTROL
                   and getattr(msg, "target_system", 0) in (0, contract.SYS_PAYLOAD)):
-                if inbound.from_world_controller(msg):
+                # reading W20 is anyone's (a viewer, a test); changing the world is not
+                if kind == "PARAM_REQUEST_READ" or inbound.from_world_controller(msg):
                     self._world_control(msg, addr)
                 else:
                     self._refuse(f"{kind} from {msg.get_srcSystem()}.{msg.get_srcComponent()},"
