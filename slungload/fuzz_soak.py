@@ -155,6 +155,11 @@ def fuzz_run(run: int, run_dir: Path, mission: str, budget: int, rate_hz: float,
                    passed=proc.returncode == 0 and completed and not tracebacks and finite)
 
 
+def _port_taken(run_dir: Path) -> bool:
+    return any("Address already in use" in p.read_text(errors="replace")
+               for p in (run_dir / "logs").glob("*.log"))
+
+
 def soak_fuzz(messages: int, out_dir: Path, *, rate_hz: float = 1000.0, seed: int | None = None,
               mission: str = "paper-obstacles", port_offset: int | None = None,
               log=print) -> dict:
@@ -168,11 +173,18 @@ def soak_fuzz(messages: int, out_dir: Path, *, rate_hz: float = 1000.0, seed: in
     seed = int.from_bytes(os.urandom(4), "little") if seed is None else seed
     rng = np.random.default_rng(seed)
     runs: list[FuzzRun] = []
-    sent = 0
+    sent, retries = 0, 0
     while sent < messages:
         offset = transport.free_port_offset(64) if port_offset is None else port_offset
-        r = fuzz_run(len(runs) + 1, out_dir / f"run{len(runs) + 1:02d}", mission,
-                     messages - sent, rate_hz, rng, offset)
+        run_dir = out_dir / (f"run{len(runs) + 1:02d}" + (f"-retry{retries}" if retries else ""))
+        r = fuzz_run(len(runs) + 1, run_dir, mission, messages - sent, rate_hz, rng, offset)
+        if _port_taken(run_dir) and retries < 3:
+            # another program bound one of the fleet's ports between the choice and the bind:
+            # not a finding of the fuzz; fly that run again on other ports
+            retries += 1
+            log(f"soak fuzz: run {r.run}: a port was taken by another program; again")
+            continue
+        retries = 0
         runs.append(r)
         sent += r.sent
         log(f"soak fuzz: run {r.run}: {r.sent} datagrams, "
