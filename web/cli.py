@@ -44,10 +44,27 @@ def _stop_event() -> threading.Event:
 
 
 def _announce(server, what: str) -> None:
-    host = server.get_host()
-    shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
-    print(f"web view: http://{shown}:{server.get_port()}", flush=True)
+    """The address the page is really served on (stdout), and a warning when that is beyond
+    this machine (anyone who reaches it can watch; the controls go to the physics)."""
+    host, port = server.get_host(), server.get_port()
+    everywhere = host in ("0.0.0.0", "", "::")
+    print(f"web view: http://{host or '0.0.0.0'}:{port}", flush=True)
+    if everywhere or not _loopback(host):
+        where = "every network interface" if everywhere else host
+        print(f"[web] WARNING: listening on {where}, port {port}: the page is reachable from "
+              f"the network" + (f" (from this machine: http://127.0.0.1:{port})" if everywhere
+                                else ""), file=sys.stderr, flush=True)
     print(f"[web] {what}", file=sys.stderr, flush=True)
+
+
+def _loopback(host: str) -> bool:
+    import ipaddress
+    import socket
+
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
 
 
 def main_web(args: argparse.Namespace) -> int:
