@@ -227,6 +227,15 @@ def _uint(x: object, bits: int) -> int | None:
     return x if 0 <= x < 1 << bits else None
 
 
+# the guards for the other receivers (mavlink_fleet.inbound): the same rules
+guard_uint = _uint
+
+
+def guard_finite(x: object) -> float | None:
+    """x as a float when it is a finite real number, else None."""
+    return _finite(x)
+
+
 def _text(x: object) -> str | None:
     """A char field as str (up to its first NUL; bytes decoded as ASCII, bad bytes replaced),
     or None when it is neither str nor bytes."""

@@ -23,10 +23,9 @@ stamp is taken only near the receiver's own clock. No sockets, no I/O.
 from __future__ import annotations
 
 import math
-import operator
 from dataclasses import dataclass
 
-from mavlink_fleet import contract
+from mavlink_fleet import contract, events
 
 # a motor command is normalised to [0, 1]; the float32 of the wire carries 1 within this
 MOTOR_TOL = 1e-6
@@ -46,21 +45,9 @@ def from_world_controller(msg) -> bool:
     return source(msg) in ((contract.SYS_GCS, contract.COMP_GCS), (contract.SYS_GCS, contract.COMP_WEB))
 
 
-def _uint(x: object, bits: int) -> int | None:
-    """x as an int when it is an integer in 0 .. 2**bits - 1 (its MAVLink type), else None."""
-    try:
-        x = operator.index(x)
-    except TypeError:
-        return None
-    return x if 0 <= x < 1 << bits else None
-
-
-def _finite(x: object) -> float | None:
-    try:
-        f = float(x)
-    except (TypeError, ValueError, OverflowError):
-        return None
-    return f if math.isfinite(f) else None
+# the field guards are the decoder's (one wording of "a number of its MAVLink type")
+_uint = events.guard_uint
+_finite = events.guard_finite
 
 
 @dataclass(frozen=True)

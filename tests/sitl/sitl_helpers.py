@@ -78,3 +78,29 @@ def wait_flying(out: Path, proc: subprocess.Popen, timeout_s: float) -> dict:
 
     wait_until(flying, timeout_s, "the fleet never started flying", poll_s=0.2)
     return json.loads((out / "pids.json").read_text())
+
+
+def flying_onboard(mission):
+    """(node, its link, a sink socket): onboard 1 of ``mission``, armed and started, with the
+    mission's fence and way-points for 20 s (slots 0..40, north 5 -> 13 m, east 5 m); its
+    physics and GCS addresses the sink. The caller closes node.control, the link and the sink."""
+    import socket
+
+    import numpy as np
+
+    from mavlink_fleet import contract
+    from slungload.processes.commands import waypoint_fence
+    from slungload.processes.onboard_node import OnboardNode
+
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    link = transport.Link(0, src_system=1, src_component=contract.COMP_ONBOARD)
+    node = OnboardNode(1, link, mpc=mission.mpc, inner=mission.inner,
+                       vehicle=mission.world.vehicle, gravity_m_s2=mission.world.gravity_m_s2,
+                       altitude_m=10.0, physics_addr=sink.getsockname(),
+                       gcs_addr=sink.getsockname(), lockstep=False,
+                       max_time_s=mission.physics_time_limit_s, fence=waypoint_fence(mission))
+    node.armed = node.started = True
+    for k in range(41):
+        node.buffer.put(k * mission.mpc.dt_s, np.array([5.0 + 0.2 * k, 5.0]))
+    return node, link, sink

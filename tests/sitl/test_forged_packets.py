@@ -14,11 +14,11 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from sitl_helpers import flying_onboard  # noqa: E402
+
 from mavlink_fleet import contract, transport  # noqa: E402
 from mavlink_fleet.contract import mavlink  # noqa: E402
 from slungload.mission import load_mission  # noqa: E402
-from slungload.processes.commands import waypoint_fence  # noqa: E402
-from slungload.processes.onboard_node import OnboardNode  # noqa: E402
 
 WAIT_S = 60.0  # deadline of every wait below
 HOVER = (np.array([5.0, 5.0, -10.0]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
@@ -41,17 +41,7 @@ def _waypoint(link: transport.Link, t_s: float, uav: int, ne) -> object:
 def onboard(mission):
     """Onboard 1, armed and started, with the fence of paper-obstacles and way-points for
     20 s (slots 0..40); its physics and GCS addresses a sink socket."""
-    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sink.bind(("127.0.0.1", 0))
-    link = transport.Link(0, src_system=1, src_component=contract.COMP_ONBOARD)
-    node = OnboardNode(1, link, mpc=mission.mpc, inner=mission.inner,
-                       vehicle=mission.world.vehicle, gravity_m_s2=mission.world.gravity_m_s2,
-                       altitude_m=10.0, physics_addr=sink.getsockname(),
-                       gcs_addr=sink.getsockname(), lockstep=False,
-                       max_time_s=mission.physics_time_limit_s, fence=waypoint_fence(mission))
-    node.armed = node.started = True
-    for k in range(41):
-        node.buffer.put(k * mission.mpc.dt_s, np.array([5.0 + 0.2 * k, 5.0]))
+    node, link, sink = flying_onboard(mission)
     senders: list[transport.Link] = []
 
     def send(system: int, component: int, messages) -> None:
@@ -270,11 +260,10 @@ def _forgeries(ports: contract.Ports) -> list[tuple[bytes, int]]:
     return out
 
 
-@pytest.mark.slow
-def test_a_lockstep_flight_under_forged_packets_flies_as_the_clean_one(tmp_path):
-    """Signing off: issue 13's forgeries sprayed at every process (~1,000 datagrams a second)
-    through a whole lockstep flight of the short mission: it flies as the in-process run does
-    (lockstep is exact: nothing forged got in), and every process counted what it refused."""
+def _fly_short_mission_under(tmp_path, spray, *sitl_flags):
+    """Fly the short mission in lockstep SITL (``sitl_flags`` added) while ``spray(ports,
+    out, stop)`` runs in a thread until the launcher exits; check the flight is the in-process
+    one (lockstep is exact: nothing forged got in). Returns (the run folder, physics_stats)."""
     import json
     import subprocess
     import sys
@@ -286,25 +275,14 @@ def test_a_lockstep_flight_under_forged_packets_flies_as_the_clean_one(tmp_path)
 
     mission_file = short_mission_file(tmp_path)
     offset = free_offset()
-    forged = _forgeries(contract.Ports.shifted(offset))
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
-                             str(mission_file), "--lockstep", "--no-web", "--no-signing",
-                             "--json", "--out", str(out), "--port-offset", str(offset)],
+                             str(mission_file), "--lockstep", "--no-web", *sitl_flags, "--json",
+                             "--out", str(out), "--port-offset", str(offset)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    sent = [0]
     stop = threading.Event()
-
-    def spray():
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        while not stop.is_set():
-            for data, port in forged:
-                sock.sendto(data, ("127.0.0.1", port))
-                sent[0] += 1
-            stop.wait(len(forged) / 1000.0)
-        sock.close()
-
-    sprayer = threading.Thread(target=spray, daemon=True)
+    sprayer = threading.Thread(target=spray, args=(contract.Ports.shifted(offset), out, stop),
+                               daemon=True)
     sprayer.start()
     try:
         stdout, stderr = proc.communicate(timeout=900)
@@ -316,16 +294,35 @@ def test_a_lockstep_flight_under_forged_packets_flies_as_the_clean_one(tmp_path)
     assert proc.returncode == 0, stderr[-3000:]
     sitl = json.loads(stdout)
     ref = run_mission(load_mission(mission_file))
-    print(f"\n{sent[0]} forged datagrams; SITL E_mean {sitl['e_mean_m']:.6f} / E_max "
-          f"{sitl['e_max_m']:.6f} m vs in-process {ref.metrics.e_mean_m:.6f} / "
-          f"{ref.metrics.e_max_m:.6f} m")
+    print(f"\nSITL E_mean {sitl['e_mean_m']:.6f} / E_max {sitl['e_max_m']:.6f} m vs in-process "
+          f"{ref.metrics.e_mean_m:.6f} / {ref.metrics.e_max_m:.6f} m")
     assert sitl["completed"] is True and ref.metrics.completed
-    got = np.load(out / "timeseries.npz")
-    want = ref.series.to_arrays()
+    got, want = np.load(out / "timeseries.npz"), ref.series.to_arrays()
     for key in ("outer_payload_ne_m", "outer_uav_ne_m"):
         assert got[key].shape == want[key].shape, key
         assert float(np.max(np.abs(got[key] - want[key]))) <= 1e-3, key
-    stats = json.loads((out / "physics_stats.json").read_text())
+    return out, json.loads((out / "physics_stats.json").read_text())
+
+
+@pytest.mark.slow
+def test_a_lockstep_flight_under_forged_packets_flies_as_the_clean_one(tmp_path):
+    """Signing off: issue 13's forgeries sprayed at every process (~1,000 datagrams a second)
+    through a whole lockstep flight of the short mission: it flies as the in-process run does,
+    and every process counted what it refused."""
+    sent = [0]
+
+    def spray(ports, out, stop):
+        forged = _forgeries(ports)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        while not stop.is_set():
+            for data, port in forged:
+                sock.sendto(data, ("127.0.0.1", port))
+                sent[0] += 1
+            stop.wait(len(forged) / 1000.0)
+        sock.close()
+
+    out, stats = _fly_short_mission_under(tmp_path, spray, "--no-signing")
+    print(f"{sent[0]} forged datagrams")
     assert stats["refused"] > 0 and stats["failsafe_uavs"] == []
     logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
     for name in ("onboard_1", "onboard_2", "onboard_4", "gcs", "physics"):
@@ -362,41 +359,24 @@ def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_
     the fleet's own datagrams replayed (taken from the ground station's forward port) are
     sprayed at every process through a lockstep flight of the short mission: it flies as the
     in-process run does, and every process counted them as unsigned, bad-signature, replayed."""
-    import json
-    import subprocess
-    import sys
-    import threading
-
-    from sitl_helpers import free_offset, short_mission_file
-
     from mavlink_fleet import signing
-    from slungload.runner import run_mission
 
-    mission_file = short_mission_file(tmp_path)
-    offset = free_offset()
-    ports = contract.Ports.shifted(offset)
-    forged = _forgeries(ports) + _forgeries_from_the_right_sources(ports)
-    wrong = signing.Signing(signing.new_key(), link_id=7)
-    wrong_key = [(wrong.sign_all(data), port) for data, port in forged]
-    capture = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the forward, as a viewer
-    capture.bind(("127.0.0.1", ports.gcs_forward))
-    capture.settimeout(0.2)
-    out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
-                             str(mission_file), "--lockstep", "--no-web", "--json", "--out",
-                             str(out), "--port-offset", str(offset)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sent = {"unsigned": 0, "wrong key": 0, "replayed": 0}
-    stop = threading.Event()
+    to_physics_sent, physics_round = [0], [0]
 
-    to_physics_sent = [0]
+    def spray(ports, out, stop):
+        forged = _forgeries(ports) + _forgeries_from_the_right_sources(ports)
+        wrong = signing.Signing(signing.new_key(), link_id=7)
+        wrong_key = [(wrong.sign_all(data), port) for data, port in forged]
+        physics_round[0] = sum(port == ports.physics for _, port in forged)
+        capture = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the forward, as a viewer
+        capture.bind(("127.0.0.1", ports.gcs_forward))
+        capture.settimeout(0.2)
 
-    def physics_says(what: str) -> bool:
-        log = out / "logs" / "physics.log"
-        return log.is_file() and what in log.read_text()
+        def physics_says(what: str) -> bool:
+            log = out / "logs" / "physics.log"
+            return log.is_file() and what in log.read_text()
 
-    def spray():
-        to_physics = 0
         while not physics_says("; ready") and not stop.wait(0.05):
             pass  # counted from here: the physics' socket is bound ...
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -408,7 +388,7 @@ def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_
                     continue
                 sock.sendto(data, ("127.0.0.1", port))
                 sock.sendto(bad, ("127.0.0.1", port))
-                to_physics += port == ports.physics
+                to_physics_sent[0] += port == ports.physics
             sent["unsigned"] += len(forged)
             sent["wrong key"] += len(wrong_key)
             try:  # the fleet's real, signed datagrams, sent again to everyone
@@ -419,39 +399,17 @@ def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_
             except TimeoutError:
                 pass
             stop.wait(2 * len(forged) / 1000.0)
-        to_physics_sent[0] = to_physics
         sock.close()
-
-    sprayer = threading.Thread(target=spray, daemon=True)
-    sprayer.start()
-    try:
-        stdout, stderr = proc.communicate(timeout=900)
-    finally:
-        stop.set()
-        sprayer.join()
         capture.close()
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, stderr[-3000:]
-    sitl = json.loads(stdout)
-    ref = run_mission(load_mission(mission_file))
-    print(f"\nsprayed {sent}; SITL E_mean {sitl['e_mean_m']:.6f} / E_max {sitl['e_max_m']:.6f} m "
-          f"vs in-process {ref.metrics.e_mean_m:.6f} / {ref.metrics.e_max_m:.6f} m")
-    assert sitl["completed"] is True and ref.metrics.completed
-    got, want = np.load(out / "timeseries.npz"), ref.series.to_arrays()
-    for key in ("outer_payload_ne_m", "outer_uav_ne_m"):
-        assert got[key].shape == want[key].shape, key
-        assert float(np.max(np.abs(got[key] - want[key]))) <= 1e-3, key
-    stats = json.loads((out / "physics_stats.json").read_text())
-    # the forgeries sent while the physics listened were dropped and counted (at least; a
-    # shared host's other fleets may send it more), none let through
-    print(f"  physics: {to_physics_sent[0]} unsigned and as many wrong-key datagrams sent to "
-          f"it; {stats['signing']}")
-    # (less at most one round: the physics may stop reading within the round that saw it
-    # still running)
-    one_round = sum(port == ports.physics for _, port in forged)
-    assert stats["signing"]["unsigned"] >= to_physics_sent[0] - one_round > 0
-    assert stats["signing"]["bad_signature"] >= to_physics_sent[0] - one_round
+
+    out, stats = _fly_short_mission_under(tmp_path, spray)
+    # the forgeries sent while the physics listened were dropped and counted (at least: a
+    # shared host's other fleets may send it more; less at most one round: the physics may
+    # stop reading within the round that saw it still running), none let through
+    print(f"sprayed {sent}; physics: {to_physics_sent[0]} unsigned and as many wrong-key "
+          f"datagrams sent to it; {stats['signing']}")
+    assert stats["signing"]["unsigned"] >= to_physics_sent[0] - physics_round[0] > 0
+    assert stats["signing"]["bad_signature"] >= to_physics_sent[0] - physics_round[0]
     assert stats["refused"] == 0  # nothing forged got as far as the contract's checks
     for name in ("onboard_1", "onboard_2", "gcs"):
         text = (out / "logs" / f"{name}.log").read_text()

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 
 import numpy as np
 import pytest
@@ -16,12 +15,12 @@ from hypothesis import strategies as st
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from sitl_helpers import flying_onboard  # noqa: E402
+
 from mavlink_fleet import contract, transport  # noqa: E402
 from mavlink_fleet.codec import parse_datagram  # noqa: E402
 from mavlink_fleet.contract import mavlink  # noqa: E402
 from slungload.mission import load_mission  # noqa: E402
-from slungload.processes.commands import waypoint_fence  # noqa: E402
-from slungload.processes.onboard_node import OnboardNode  # noqa: E402
 
 CLASSES = sorted(mavlink.mavlink_map.values(), key=lambda c: c.id)
 _INT_BITS = {"int8_t": (8, True), "uint8_t": (8, False), "int16_t": (16, True),
@@ -99,18 +98,7 @@ STRANGERS = st.tuples(st.integers(0, 255), st.integers(0, 255)).filter(
 
 @pytest.fixture(scope="module")
 def onboard():
-    mission = load_mission("paper-obstacles")
-    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sink.bind(("127.0.0.1", 0))
-    link = transport.Link(0, src_system=1, src_component=contract.COMP_ONBOARD)
-    node = OnboardNode(1, link, mpc=mission.mpc, inner=mission.inner,
-                       vehicle=mission.world.vehicle, gravity_m_s2=mission.world.gravity_m_s2,
-                       altitude_m=10.0, physics_addr=sink.getsockname(),
-                       gcs_addr=sink.getsockname(), lockstep=False,
-                       max_time_s=mission.physics_time_limit_s, fence=waypoint_fence(mission))
-    node.armed = node.started = True
-    for k in range(41):
-        node.buffer.put(k * mission.mpc.dt_s, np.array([5.0 + 0.2 * k, 5.0]))
+    node, link, sink = flying_onboard(load_mission("paper-obstacles"))
     yield node
     node.control.close()
     link.close()
