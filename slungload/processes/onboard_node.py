@@ -159,7 +159,7 @@ class OnboardNode:
             wp = inbound.waypoint(msg, self.id)
             if wp is None:
                 self._refuse("a way-point not from the ground station, or not finite")
-            elif wp.time_s > max(self._last_t, 0.0) + self.waypoint_ahead_s:
+            elif wp.time_s > self._clock_s() + self.waypoint_ahead_s:
                 self._refuse(f"a way-point for t = {wp.time_s:.2f} s, more than "
                              f"{self.waypoint_ahead_s:g} s ahead of the clock")
             elif self.fence is not None and (why := self.fence.why_not(wp.north_m, wp.east_m)):
@@ -200,6 +200,11 @@ class OnboardNode:
                                                             msg.get_srcSystem(),
                                                             msg.get_srcComponent()), self.gcs)
         return None
+
+    def _clock_s(self) -> float:
+        """The flight's clock as this onboard knows it: the newest state heard (a restarted
+        onboard hears the physics before it flies again, and its window is then far from 0)."""
+        return max(self._last_t, self.state_window.newest_s, 0.0)
 
     def _refuse(self, why: str) -> None:
         if (line := self.refusals.note(why)) is not None:

@@ -492,3 +492,29 @@ def test_the_ground_station_forwards_only_the_fleets_datagrams(mission):
             tx.close()
         link.close()
         viewer.close()
+
+
+def test_a_restarted_onboard_takes_its_window_far_from_t0(mission):
+    """An onboard restarted at t = 23 s has not flown yet (its step clock is unset) but hears
+    the physics: the window the ground station re-sends (23 .. 28 s) is near its clock, not
+    refused as "ahead" of t = 0."""
+    node, link, sink = flying_onboard(mission)
+    tx = _sender(1, contract.COMP_AUTOPILOT)
+    gcs = _sender(contract.SYS_GCS, contract.COMP_GCS)
+    try:
+        node.started, node._last_t = False, -1.0
+        node.buffer.clear()
+        tx.send(contract.odometry(tx.mav, contract.VehicleTruth(23.0, *HOVER)),
+                ("127.0.0.1", link.port))
+        for k in range(46, 56):
+            gcs.send(_waypoint(gcs, k * mission.mpc.dt_s, 1, (5.0, 5.0)), ("127.0.0.1", link.port))
+        deadline = time.monotonic() + WAIT_S
+        while not all(node.buffer.has(k) for k in range(46, 56)):
+            assert time.monotonic() < deadline, f"window refused: {node.refusals.by_reason}"
+            node._poll(0.05)
+        assert node.refusals.total == 0
+    finally:
+        node.control.close()
+        for ln in (tx, gcs, link):
+            ln.close()
+        sink.close()
