@@ -10,8 +10,12 @@ range of every field, in one place (the ground station and the web view read thr
                  COMMAND_LONG, HEARTBEAT          255.190            (its commands: onboard_node)
     physics      HIL_ACTUATOR_CONTROLS            i.191, i in 1..M   finite, in [0, 1], stamped
                                                                      at or before the step
-                 PARAM_SET, PARAM_REQUEST_READ,   255.190 (GCS),     (their ranges: the world)
-                 COMMAND_LONG                     255.191 (web view)
+                 PARAM_SET, COMMAND_LONG          255.190 (GCS),     (their ranges: the world)
+                                                  255.191 (web view)
+                 PARAM_REQUEST_READ               anyone (a read)
+    GCS          telemetry (events.decode)        the physics        stamp in the fleet clock's
+                                                                     window (StampWindow), in
+                                                                     its stream (TelemetryGate)
 
 Every function here takes a decoded message object (``mavlink_fleet.codec`` or pymavlink) and
 never raises, whatever its fields hold (a field of the wrong type, a huge integer, NaN): a
