@@ -189,12 +189,15 @@ class Refusals:
     def __init__(self) -> None:
         self.by_reason: dict[str, int] = {}
 
-    def note(self, why: str) -> str | None:
-        """Count one; the line to log the first time for a reason and every 100th, else None."""
+    def note(self, why: str, detail: str = "") -> str | None:
+        """Count one under ``why`` (a fixed wording: a flood of forgeries must not grow the
+        table or the log by one line each); the line to log, with ``detail`` (this message's
+        values), the first time for a reason and every 100th, else None."""
         n = self.by_reason.get(why, 0) + 1
         self.by_reason[why] = n
         if n == 1 or n % 100 == 0:
-            return f"refused {why}" + (f" ({n} so far)" if n > 1 else "")
+            return (f"refused {why}" + (f": {detail}" if detail else "")
+                    + (f" ({n} so far)" if n > 1 else ""))
         return None
 
     @property

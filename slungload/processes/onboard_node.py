@@ -160,19 +160,19 @@ class OnboardNode:
             if wp is None:
                 self._refuse("a way-point not from the ground station, or not finite")
             elif wp.time_s > self._clock_s() + self.waypoint_ahead_s:
-                self._refuse(f"a way-point for t = {wp.time_s:.2f} s, more than "
-                             f"{self.waypoint_ahead_s:g} s ahead of the clock")
+                self._refuse(f"a way-point more than {self.waypoint_ahead_s:g} s ahead of the "
+                             "clock", f"t = {wp.time_s:.2f} s")
             elif self.fence is not None and (why := self.fence.why_not(wp.north_m, wp.east_m)):
-                self._refuse(f"a way-point at north {wp.north_m:.1f} m, east {wp.east_m:.1f} m "
-                             f"for t = {wp.time_s:.2f} s: {why}")
+                self._refuse(f"a way-point {why}", f"north {wp.north_m:.1f} m, east "
+                             f"{wp.east_m:.1f} m for t = {wp.time_s:.2f} s")
             else:
                 self.buffer.put(wp.time_s, np.array([wp.north_m, wp.east_m]))
             return None
         if kind == "COMMAND_LONG":
             cmd = inbound.gcs_command(msg, self.id)
             if cmd is None:
-                self._refuse(f"a command from {msg.get_srcSystem()}.{msg.get_srcComponent()} "
-                             "(not the ground station) or with a parameter not finite")
+                self._refuse("a command not from the ground station, or with a parameter not "
+                             "finite", f"from {msg.get_srcSystem()}.{msg.get_srcComponent()}")
                 return None
             result = mavlink.MAV_RESULT_ACCEPTED
             if cmd.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -206,8 +206,8 @@ class OnboardNode:
         onboard hears the physics before it flies again, and its window is then far from 0)."""
         return max(self._last_t, self.state_window.newest_s, 0.0)
 
-    def _refuse(self, why: str) -> None:
-        if (line := self.refusals.note(why)) is not None:
+    def _refuse(self, why: str, detail: str = "") -> None:
+        if (line := self.refusals.note(why, detail)) is not None:
             log(self.id, line)
 
     def _poll(self, timeout_s: float) -> contract.VehicleTruth | None:

@@ -182,11 +182,11 @@ class PhysicsNode:
                 if kind == "PARAM_REQUEST_READ" or inbound.from_world_controller(msg):
                     self._world_control(msg, addr)
                 else:
-                    self._refuse(f"{kind} from {msg.get_srcSystem()}.{msg.get_srcComponent()},"
-                                 " not the ground station or the web view")
+                    self._refuse(f"{kind} not from the ground station or the web view",
+                                 f"from {msg.get_srcSystem()}.{msg.get_srcComponent()}")
 
-    def _refuse(self, why: str) -> None:
-        if (line := self.refusals.note(why)) is not None:
+    def _refuse(self, why: str, detail: str = "") -> None:
+        if (line := self.refusals.note(why, detail)) is not None:
             log(line)
         self.stats.refused += 1
 

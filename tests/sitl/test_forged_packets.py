@@ -104,6 +104,10 @@ def test_way_points_outside_the_fence_or_far_ahead_are_refused(onboard, mission)
     reasons = " | ".join(node.refusals.by_reason)
     assert "inside no-fly zone 1's safety circle" in reasons
     assert "outside the mission's region" in reasons and "ahead of the clock" in reasons
+    # counted by reason, not by value: the two outside the region are one entry (a flood of
+    # forgeries must not grow the table and the log by one line each)
+    assert node.refusals.by_reason["a way-point outside the mission's region (north 0..110 m, "
+                                   "east 0..110 m)"] == 2 and len(node.refusals.by_reason) == 4
 
 
 def test_a_disarm_from_a_stranger_or_with_a_nan_parameter_is_ignored(onboard):
