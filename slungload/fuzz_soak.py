@@ -95,8 +95,11 @@ class FuzzRun:
 def fuzz_run(run: int, run_dir: Path, mission: str, budget: int, rate_hz: float,
              rng: np.random.Generator, port_offset: int) -> FuzzRun:
     """One flight under fuzz: at most ``budget`` datagrams at ``rate_hz``."""
+    from slungload.mission import load_mission
+
     ports = contract.Ports.shifted(port_offset)
-    targets = [ports.physics, ports.gcs] + [ports.onboard(i) for i in range(1, 65)]
+    n_uavs = load_mission(mission).world.n_uavs
+    targets = [ports.physics, ports.gcs] + [ports.onboard(i) for i in range(1, n_uavs + 1)]
     proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission", mission,
                              "--speed", "1", "--no-web", "--no-signing", "--json", "--out",
                              str(run_dir), "--port-offset", str(port_offset)],
@@ -105,22 +108,13 @@ def fuzz_run(run: int, run_dir: Path, mission: str, budget: int, rate_hz: float,
     stop = threading.Event()
 
     def spray() -> None:
-        n_uavs = None
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         t0, k = time.monotonic(), 0
         while not stop.is_set() and sent[0] < budget:
-            if n_uavs is None and (run_dir / "mission.toml").is_file():
-                import tomllib
-
-                try:
-                    doc = tomllib.loads((run_dir / "mission.toml").read_text())
-                    n_uavs = int(doc.get("world", {}).get("n_uavs", 4))
-                except (OSError, ValueError):
-                    pass
             data = random_message(rng)
             if data is None:
                 continue
-            port = targets[k % (2 + (n_uavs or 4))]
+            port = targets[k % len(targets)]
             k += 1
             try:
                 sock.sendto(data, ("127.0.0.1", port))
