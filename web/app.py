@@ -8,14 +8,17 @@ rewrites the panel text at 5 Hz and the slow parts (paths, way-point buffers, ch
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import viser
 
+from web.control_access import ControlAccess
 from web.frame import Frame, SceneInfo
 from web.geometry import ned_to_enu
 from web.panel import Panel
@@ -24,6 +27,27 @@ from web.scene import FleetScene
 RATE_HZ = 25.0
 TEXT_PERIOD_S = 0.2
 SLOW_PERIOD_S = 0.5
+
+
+@dataclass(frozen=True)
+class _ClientControls:
+    """One browser's control widgets (viser handles) and whether it may use them."""
+
+    allowed: bool
+    pause: object
+    w20: object
+
+
+def websocket_path(server: viser.ViserServer, client_id: int) -> str | None:
+    """The request path (with query) of a browser's websocket, where its token travels.
+
+    Viser 1.1 keeps the connection in a private table; None if that ever changes (the browser
+    test ``tests/web/test_web_control_token.py`` would then fail: nobody gets the controls).
+    """
+    try:
+        return server._websock_server._live_connections[client_id].request.path
+    except (AttributeError, KeyError):
+        return None
 
 
 class FleetView:
@@ -60,38 +84,87 @@ class FleetView:
         client.camera.on_update(lambda cam: self._cam_ready.add(cam.client.client_id))
 
     # -- controls ---------------------------------------------------------------------------
-    def add_live_controls(self, listener, *, initial_w20_m_s: float) -> None:
-        """Pause/resume, turbulence W20 and gust, sent to the physics through ``listener``."""
-        gui = self.server.gui
-        with gui.add_folder("Disturb the formation"):
-            self.pause_button = gui.add_button("Pause", hint="stands the clock (not with --lockstep, as fast as possible)")
-            self.w20 = gui.add_slider("Turbulence W20", 0.0, 15.0, 0.5,
-                                      float(np.clip(initial_w20_m_s, 0.0, 15.0)),
-                                      hint="Von Karman W20 (m/s), sent as PARAM_SET TURB_W20")
-            self.gust = gui.add_vector3("Gust NED (m/s)", (0.0, 4.0, 0.0), step=0.5)
-            self.gust_length = gui.add_number("Gust length (m)", 20.0, min=1.0, max=200.0)
-            self.gust_button = gui.add_button("Trigger gust")
-            self.control_md = gui.add_markdown("physics: –")
+    def add_live_controls(self, listener, *, initial_w20_m_s: float,
+                          access: ControlAccess | None = None) -> None:
+        """Pause/resume, turbulence W20 and gust, sent to the physics through ``listener``.
+
+        Each browser gets its own widgets when it connects, enabled only if ``access`` allows
+        its websocket (``web.control_access``); every handler checks again, so a click forged
+        past a greyed-out widget changes nothing either.
+        """
+        access = access or ControlAccess(open=True)
+        self._access = access
+        self._listener = listener
         self._paused = False
-        self._sent_w20 = self.w20.value
-
-        @self.pause_button.on_click
-        def _(_event) -> None:
-            self._paused = not self._paused
-            listener.set_paused(self._paused)
-            self.pause_button.label = "Resume" if self._paused else "Pause"
-
-        @self.w20.on_update
-        def _(_event) -> None:
-            if self.w20.value != self._sent_w20:
-                self._sent_w20 = self.w20.value
-                listener.set_turbulence(self.w20.value)
-
-        @self.gust_button.on_click
-        def _(_event) -> None:
-            listener.trigger_gust(self.gust.value, self.gust_length.value)
-
+        self._sent_w20 = float(np.clip(initial_w20_m_s, 0.0, 15.0))
+        self._client_controls: dict[int, _ClientControls] = {}
+        self._controls_lock = threading.Lock()  # one folder context at a time (viser's rule)
+        gui = self.server.gui
+        with gui.add_folder("Disturb the formation") as folder:
+            if not access.open:
+                gui.add_markdown(f"controls: {access.describe()}")
+            self.control_md = gui.add_markdown("physics: –")
+        self._controls_folder = folder
+        self.server.on_client_connect(self._add_client_controls)
+        self.server.on_client_disconnect(
+            lambda c: self._client_controls.pop(c.client_id, None))
         listener.request_turbulence()
+
+    def _allowed(self, client: viser.ClientHandle | None) -> bool:
+        return client is not None and client.client_id in self._client_controls \
+            and self._client_controls[client.client_id].allowed
+
+    def _add_client_controls(self, client: viser.ClientHandle) -> None:
+        allowed = self._access.allows(websocket_path(self.server, client.client_id))
+        with self._controls_lock, self._controls_folder:
+            gui = client.gui
+            pause = gui.add_button("Resume" if self._paused else "Pause", disabled=not allowed,
+                                   hint="stands the clock (not with --lockstep, as fast as "
+                                        "possible)")
+            w20 = gui.add_slider("Turbulence W20", 0.0, 15.0, 0.5, self._sent_w20,
+                                 disabled=not allowed,
+                                 hint="Von Karman W20 (m/s), sent as PARAM_SET TURB_W20")
+            gust = gui.add_vector3("Gust NED (m/s)", (0.0, 4.0, 0.0), step=0.5,
+                                   disabled=not allowed)
+            gust_length = gui.add_number("Gust length (m)", 20.0, min=1.0, max=200.0,
+                                         disabled=not allowed)
+            gust_button = gui.add_button("Trigger gust", disabled=not allowed)
+        self._client_controls[client.client_id] = _ClientControls(allowed, pause, w20)
+        who = "with" if allowed else "without"
+        print(f"[web] browser {client.client_id} connected {who} the controls", file=sys.stderr,
+              flush=True)
+
+        @pause.on_click
+        def _(event) -> None:
+            if not self._refused(event, "pause"):
+                self._paused = not self._paused
+                self._listener.set_paused(self._paused)
+                for c in tuple(self._client_controls.values()):
+                    c.pause.label = "Resume" if self._paused else "Pause"
+
+        @w20.on_update
+        def _(event) -> None:
+            if self._refused(event, "turbulence"):
+                return
+            if w20.value != self._sent_w20:
+                self._sent_w20 = w20.value
+                self._listener.set_turbulence(w20.value)
+                for cid, c in tuple(self._client_controls.items()):
+                    if cid != client.client_id:
+                        c.w20.value = w20.value
+
+        @gust_button.on_click
+        def _(event) -> None:
+            if not self._refused(event, "gust"):
+                self._listener.trigger_gust(gust.value, gust_length.value)
+
+    def _refused(self, event, what: str) -> bool:
+        if self._allowed(event.client):
+            return False
+        cid = None if event.client is None else event.client.client_id
+        print(f"[web] refused {what} from browser {cid}: no control token", file=sys.stderr,
+              flush=True)
+        return True
 
     def add_replay_controls(self, t0_s: float, t1_s: float, on_time: Callable[[float], None],
                             *, step_s: float = 0.1) -> viser.GuiInputHandle:

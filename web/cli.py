@@ -43,18 +43,38 @@ def _stop_event() -> threading.Event:
     return stop
 
 
-def _announce(server, what: str) -> None:
-    """The address the page is really served on (stdout), and a warning when that is beyond
-    this machine (anyone who reaches it can watch; the controls go to the physics)."""
+def _announce(server, what: str, access=None) -> None:
+    """The address the page is really served on (stdout, with the control token if there is
+    one), and a warning when that is beyond this machine (anyone who reaches it can watch)."""
     host, port = server.get_host(), server.get_port()
     everywhere = host in ("0.0.0.0", "", "::")
-    print(f"web view: http://{host or '0.0.0.0'}:{port}", flush=True)
+    url = (lambda h: access.page_url(h, port)) if access is not None else (
+        lambda h: f"http://{h}:{port}")
+    print(f"web view: {url(host or '0.0.0.0')}", flush=True)
     if everywhere or not _loopback(host):
         where = "every network interface" if everywhere else host
+        also = ""
+        if everywhere:
+            also = f" (from this machine: {url('127.0.0.1')}"
+            if (outward := _outward_address()) is not None:
+                also += f"; from the network: {url(outward)}"
+            also += ")"
         print(f"[web] WARNING: listening on {where}, port {port}: the page is reachable from "
-              f"the network" + (f" (from this machine: http://127.0.0.1:{port})" if everywhere
-                                else ""), file=sys.stderr, flush=True)
+              f"the network{also}", file=sys.stderr, flush=True)
     print(f"[web] {what}", file=sys.stderr, flush=True)
+
+
+def _outward_address() -> str | None:
+    """This machine's address on its default route (a UDP connect sends nothing), or None."""
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.connect(("192.0.2.1", 9))  # TEST-NET-1 (RFC 5737): never answered, never sent
+            address = s.getsockname()[0]
+    except OSError:
+        return None
+    return None if address.startswith("127.") or address == "0.0.0.0" else address
 
 
 def _loopback(host: str) -> bool:
@@ -71,6 +91,7 @@ def main_web(args: argparse.Namespace) -> int:
     from slungload.mission import load_mission
     from slungload.processes.commands import process_shaper, process_signing, shaper_report
     from web.app import FleetView
+    from web.control_access import ControlAccess
     from web.frame import SceneInfo
     from web.listener import Listener
     from web.state import LiveState
@@ -92,11 +113,15 @@ def main_web(args: argparse.Namespace) -> int:
         raise ValueError(f"--listen {listen[0]}:{listen[1]}: {exc.strerror}") from None
     stop = _stop_event()
     server = _serve(args.host, args.port)
+    access = ControlAccess.for_host(loopback=_loopback(server.get_host()),
+                                    allow_control=args.allow_control)
     view = FleetView(server, info, source="live")
-    view.add_live_controls(listener, initial_w20_m_s=mission.atmosphere.turbulence.w20_m_s)
+    view.add_live_controls(listener, initial_w20_m_s=mission.atmosphere.turbulence.w20_m_s,
+                           access=access)
     listener.start()
     _announce(server, f"{mission.name}: MAVLink on {listen[0]}:{listener.port}, "
-                      f"controls to physics {physics[0]}:{physics[1]}")
+                      f"controls to physics {physics[0]}:{physics[1]}; {access.describe()}",
+              access)
     try:
         view.run(state.snapshot, stop=stop)
     finally:
@@ -135,6 +160,9 @@ def add_web_commands(sub) -> None:
     w.add_argument("--physics", help="physics HOST:PORT for the controls "
                                      f"(default {contract.HOST}:{contract.PORT_PHYSICS} + offset)")
     w.add_argument("--port-offset", type=int, default=0, help="shift the default ports")
+    w.add_argument("--allow-control", action="store_true",
+                   help="bound beyond loopback: give the controls (pause, wind, gust) to "
+                        "browsers that open the printed URL with its token (default: view only)")
     from slungload.processes.commands import add_link_shaping_arguments, add_signing_arguments
 
     add_link_shaping_arguments(w)
