@@ -124,6 +124,15 @@ def process_signing(args, link_id: int) -> signing.Signing | None:
     return None if key is None else signing.Signing(key, link_id=link_id)
 
 
+def signing_totals(stats: list[signing.SigningStats]) -> signing.SigningStats:
+    """The sum of several links' counts (the physics' stand-in autopilots)."""
+    total = signing.SigningStats()
+    for st in stats:
+        for f in dataclasses.fields(total):
+            setattr(total, f.name, getattr(total, f.name) + getattr(st, f.name))
+    return total
+
+
 def signing_report(link) -> str | None:
     return None if link.signing is None else link.signing.stats.summary()
 
@@ -195,8 +204,11 @@ def main_physics(args) -> int:
         # the stand-in autopilots' own loops: velocity and attitude control of every UAV
         loops = InnerLoopBank(mission.inner, mission.world.vehicle, mission.world.n_uavs,
                               gravity_m_s2=mission.world.gravity_m_s2)
+        # signed as the onboards' autopilot links are (ArduPilot and PX4 with a key set)
         standin_links = [transport.Link(ports.standin(i),
-                                   src_system=i, src_component=contract.COMP_AUTOPILOT, host=host)
+                                        src_system=i, src_component=contract.COMP_AUTOPILOT,
+                                        host=host,
+                                        signing=process_signing(args, contract.LINK_ID_PHYSICS))
                          for i in range(1, mission.world.n_uavs + 1)]
     from onboard.inner_loop import InnerLoopBank
 
@@ -235,6 +247,10 @@ def main_physics(args) -> int:
         log(report)
     if (report := signing_report(link)) is not None:
         log(report)
+    standin_signing = None
+    if standin_links and standin_links[0].signing is not None:
+        standin_signing = signing_totals([ln.signing.stats for ln in standin_links])
+        log(f"stand-in autopilots {standin_signing.summary()}")
     if args.stats:
         doc = {"steps": stats.steps, "missed": stats.missed, "n_uavs": mission.world.n_uavs,
                "free_running": bool(args.free_running),
@@ -245,7 +261,9 @@ def main_physics(args) -> int:
                "failsafe_uavs": [int(i) for i in stats.failsafe_uavs],
                "refused": stats.refused,
                "signing": (None if link.signing is None
-                           else dataclasses.asdict(link.signing.stats))}
+                           else dataclasses.asdict(link.signing.stats)),
+               "standin_signing": (None if standin_signing is None
+                                   else dataclasses.asdict(standin_signing))}
         if node.standin is not None:
             doc["standin"] = [{"flavour": ap.flavour, "custom_mode": ap.custom_mode_now,
                                "armed": ap.s.armed, "setpoints": ap.setpoints,
@@ -279,8 +297,14 @@ def main_onboard(args) -> int:
 
         conn = mavutil.mavlink_connection(args.autopilot, baud=args.baud, source_system=i,
                                           source_component=contract.COMP_ONBOARD)
+        ap_signing = process_signing(args, contract.link_id_onboard(i))
+        if ap_signing is not None:  # the autopilot has the key too (README: real autopilots)
+            from mavlink_fleet.signed_connection import SignedConnection
+
+            conn = SignedConnection(conn, ap_signing)
         autopilot = AutopilotLink(conn, i, altitude_m=mission.flight.altitude_m)
-        log(i, f"autopilot link {args.autopilot}")
+        log(i, f"autopilot link {args.autopilot}"
+            + (", signed" if ap_signing is not None else ", unsigned"))
     with transport.BootBeacon(link, gcs, mav_type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                          autopilot=mavlink.MAV_AUTOPILOT_INVALID, src_system=i,
                          src_component=contract.COMP_ONBOARD):
@@ -316,6 +340,8 @@ def main_onboard(args) -> int:
             log(i, report)
         if (report := signing_report(link)) is not None:
             log(i, report)
+        if autopilot is not None and (ap := getattr(autopilot.conn, "signing", None)):
+            log(i, f"autopilot link {ap.stats.summary()}")
     if node.bad_states:
         log(i, f"{node.bad_states} implausible states refused (not finite / not a unit "
             "quaternion)")

@@ -238,10 +238,18 @@ class OnboardNode:
             if kind == "LOCAL_POSITION_NED":
                 t = msg.time_boot_ms * 1e-3
                 q = self._ap_quat if self._ap_quat is not None else np.array([1.0, 0, 0, 0])
-                newest = contract.VehicleTruth(t, np.array([msg.x, msg.y, msg.z]),
-                                           np.array([msg.vx, msg.vy, msg.vz]), q, np.zeros(3))
+                p_ned = np.array([msg.x, msg.y, msg.z], dtype=float)
+                v_ned = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+                if not (np.isfinite(p_ned).all() and np.isfinite(v_ned).all()):
+                    self.bad_states += 1  # an autopilot's NaN never reaches the MPC
+                    continue
+                newest = contract.VehicleTruth(t, p_ned, v_ned, q, np.zeros(3))
             elif kind == "ATTITUDE_QUATERNION":
-                self._ap_quat = np.array([msg.q1, msg.q2, msg.q3, msg.q4])
+                q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+                if np.isfinite(q).all() and abs(np.dot(q, q) - 1.0) < 1e-3:
+                    self._ap_quat = q
+                else:
+                    self.bad_states += 1
             else:
                 self.autopilot.handle(msg, self._last_t)
         return newest

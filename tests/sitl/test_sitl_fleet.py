@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -149,19 +150,62 @@ def test_ctrl_c_stops_every_process(tmp_path: Path):
     wait_until(lambda: _gone(pids.values()), STOP_S, "a process was left behind")
 
 
+def _forge_to_standins(ports: contract.Ports, n_uavs: int, stop) -> dict[str, int]:
+    """Until ``stop``: a disarm to each stand-in autopilot, unsigned and signed with a wrong
+    key, as its onboard (i.191) would send it. Returns how many of each were sent."""
+    import socket
+
+    from mavlink_fleet.signing import Signing
+
+    wrong = Signing(bytes(range(32)), link_id=1)
+    sent = {"unsigned": 0, "wrong key": 0}
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    mavs = {i: mavutil.mavlink.MAVLink(None, srcSystem=i, srcComponent=contract.COMP_ONBOARD)
+            for i in range(1, n_uavs + 1)}
+    while not stop.is_set():
+        for i, mav in mavs.items():
+            frame = mav.command_long_encode(i, contract.COMP_AUTOPILOT,
+                                            mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                            0, 21196, 0, 0, 0, 0, 0).pack(mav)  # force disarm
+            for kind, data in (("unsigned", frame), ("wrong key", wrong.sign(frame))):
+                sock.sendto(data, ("127.0.0.1", ports.standin(i)))
+                sent[kind] += 1
+        stop.wait(0.02)
+    sock.close()
+    return sent
+
+
 @pytest.mark.parametrize(("standin", "mode"), [("ardupilot", 4), ("px4", 6 << 16)])
 def test_onboards_fly_through_a_stand_in_autopilot(standin, mode, tmp_path: Path):
+    """Each onboard flies its UAV through a stand-in ArduPilot or PX4 over a signed link (the
+    default key), while forged disarms (unsigned, wrong key) go to every stand-in: they are
+    refused and counted, every autopilot stays armed in its velocity mode."""
+    import threading
+
     out = tmp_path / standin
     mission = short_mission_file(tmp_path)  # the whole flight, shorter
-    proc = subprocess.run([*CLI, "sitl", "--mission", str(mission), "--lockstep",
-                           "--no-web", "--json", "--out", str(out), "--port-offset",
-                           str(free_offset()), "--autopilot-standin", standin],
-                          capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    metrics = json.loads(proc.stdout)
+    offset = free_offset()
+    proc = subprocess.Popen([*CLI, "sitl", "--mission", str(mission), "--lockstep",
+                             "--no-web", "--json", "--out", str(out), "--port-offset",
+                             str(offset), "--autopilot-standin", standin],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stop, sent = threading.Event(), {}
+    forger = threading.Thread(target=lambda: sent.update(_forge_to_standins(
+        contract.Ports.shifted(offset), load_mission(mission).world.n_uavs, stop)), daemon=True)
+    forger.start()
+    try:
+        stdout, stderr = proc.communicate(timeout=900)
+    finally:
+        stop.set()
+        forger.join()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stderr[-3000:]
+    metrics = json.loads(stdout)
     stats = json.loads((out / "physics_stats.json").read_text())
     print(f"{standin} stand-in: E_mean {metrics['e_mean_m']:.3f} m, "
-          f"E_max {metrics['e_max_m']:.3f} m, {stats['standin'][0]['setpoints']} setpoints")
+          f"E_max {metrics['e_max_m']:.3f} m, {stats['standin'][0]['setpoints']} setpoints; "
+          f"forged {sent}; stand-in signing {stats['standin_signing']}")
     assert metrics["completed"] is True, metrics["failure_reason"]
     for ap in stats["standin"]:
         # the autopilot was put in its velocity mode, armed, and flown by velocity setpoints
@@ -170,3 +214,14 @@ def test_onboards_fly_through_a_stand_in_autopilot(standin, mode, tmp_path: Path
         assert ap["mode_changes"] >= 1
         # at >= 10 Hz of simulated time over the whole flight
         assert ap["setpoints"] >= 10 * metrics["sim_time_s"]
+    # every setpoint the stand-ins took came signed with the run's key; the forgeries did not
+    signed = stats["standin_signing"]
+    assert signed["verified"] >= sum(ap["setpoints"] for ap in stats["standin"])
+    assert sent["unsigned"] > 0 and sent["wrong key"] > 0
+    assert signed["unsigned"] >= 1 and signed["bad_signature"] >= 1
+    assert signed["unsigned"] <= sent["unsigned"]
+    assert signed["bad_signature"] <= sent["wrong key"] and signed["replayed"] == 0
+    for i in range(1, len(stats["standin"]) + 1):  # and each onboard verified its autopilot
+        log = next(out.glob(f"**/onboard_{i}.log")).read_text()
+        assert re.search(r"autopilot link signing: [1-9]\d* frames signed, [1-9]\d* verified; "
+                         r"refused 0 unsigned, 0 with a bad signature, 0 replayed", log), log[-2000:]
