@@ -16,6 +16,8 @@ range of every field, in one place (the ground station and the web view read thr
     GCS          telemetry (events.decode)        the physics        stamp in the fleet clock's
                                                                      window (StampWindow), in
                                                                      its stream (TelemetryGate)
+                 HEARTBEAT i.191 (its address)    onboard i          unsigned: the address it
+                                                                     keeps (OnboardAddresses)
 
 Every function here takes a decoded message object (``mavlink_fleet.codec`` or pymavlink) and
 never raises, whatever its fields hold (a field of the wrong type, a huge integer, NaN): a
@@ -237,3 +239,41 @@ class TelemetryGate:
                 return True  # in the window, older: taken, the newest stays
         self._newest[stream] = (t_s, position_m)
         return True
+
+
+class OnboardAddresses:
+    """Where the ground station sends each onboard's way-points and commands: learnt from the
+    onboard's HEARTBEATs (i.191), so that a restarted onboard is found at its new address.
+
+    On a signed link a heartbeat proves who sent it and its address is taken. Unsigned, anyone
+    can send "i.191" (issue 13: forged heartbeats to a ground station waiting for its fleet
+    became its fleet, and one mid-flight would move a UAV's way-points to the forger), so an
+    address is kept once heard, and another one is taken only if it is the contract's (the
+    onboard's own port, ``contract_port(i)``) and the kept one is not, or if the kept one has
+    been silent for ``timeout_s`` (the onboard restarted elsewhere). A heartbeat from an
+    address not taken is refused whole (no state, no "restarted" from it). What is left
+    unsigned: a forger can take the place of an onboard that has been silent for the time-out.
+    """
+
+    def __init__(self, timeout_s: float, *, authenticated: bool,
+                 contract_port=lambda i: None) -> None:
+        self.timeout_s = float(timeout_s)
+        self.authenticated = authenticated
+        self.contract_port = contract_port
+        self.address: dict[int, tuple[str, int]] = {}
+        self._heard_s: dict[int, float] = {}
+
+    def heard(self, system: int, addr, now_s: float) -> bool:
+        """A heartbeat of onboard ``system`` from ``addr`` at ``now_s`` (monotonic s): whether
+        it is taken (and ``address[system]`` is then ``addr``)."""
+        if addr is None:
+            return False
+        kept = self.address.get(system)
+        port = self.contract_port(system)
+        take = (self.authenticated or kept is None or kept == addr
+                or (port is not None and addr[1] == port and kept[1] != port)
+                or now_s - self._heard_s.get(system, -math.inf) >= self.timeout_s)
+        if take:
+            self.address[system] = addr
+            self._heard_s[system] = now_s
+        return take

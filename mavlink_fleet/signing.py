@@ -8,8 +8,9 @@ SHA-256(secret key (32) + header + payload + CRC + link id + timestamp). The key
 passphrase is SHA-256(passphrase), as MAVProxy's ``signing setup PASSPHRASE``.
 
 Replay: a stream is (link id, system, component); a frame is taken only with a timestamp
-above the newest one taken on its stream, and a stream never heard before only with a
-timestamp at most a minute behind this process's own clock (the newest of the wall clock and
+above the newest one taken on its stream (a process's own streams count as heard up to the
+newest frame it signed: its own frames sent back to it are replays), and a stream never heard
+before only with a timestamp at most a minute behind this process's own clock (the newest of the wall clock and
 every timestamp verified). The order matters (pymavlink 2.4 stores a stream's timestamp
 before it checks the signature, so one forged frame stamped in the future made every real one
 look old): here the signature is checked first, and only a verified frame moves a timestamp.
@@ -135,6 +136,9 @@ class Signing:
         if crc is None:
             raise ValueError(f"sign: message id {msg_id} is not in the dialect")
         self._timestamp = max(self._timestamp + 1, _now_ts())
+        # our own stream is one we have "heard" up to now: a frame of ours sent back to us
+        # (reflected by a forward, replayed) is refused as replayed, not taken as a new stream
+        self._streams[(self.link_id, frame[5], frame[6])] = self._timestamp
         tail = bytes((self.link_id,)) + self._timestamp.to_bytes(6, "little")
         body = bytes(head) + struct.pack("<H", crc) + tail
         self.stats.signed += 1

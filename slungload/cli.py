@@ -173,6 +173,12 @@ def _cmd_soak(args: argparse.Namespace) -> int:
 
         summary = soak_fuzz(args.messages, out, rate_hz=args.rate, seed=args.seed,
                             mission=args.mission, log=say)
+    elif args.what == "forge":
+        from slungload.forge_soak import soak_forge
+
+        summary = soak_forge(args.per_kind, out, mission=args.mission, speed=args.speed,
+                             log=say)
+        summary = {**summary, "runs": 1, "passed": int(summary["passed"])}
     else:
         from slungload.soak import soak_kill_gcs
 
@@ -265,15 +271,22 @@ def build_parser() -> argparse.ArgumentParser:
     soak = sub.add_parser("soak", help="fault-injection soaks: kill-gcs (kill -9 the ground "
                                        "station at a random time of N runs, check that no data "
                                        "is lost), fuzz (random valid-CRC messages at every "
-                                       "process of a flying fleet)")
-    soak.add_argument("what", choices=["kill-gcs", "fuzz"])
+                                       "process of a flying fleet), forge (issue 13's forged "
+                                       "packets unsigned, wrong-key and replayed at a signed "
+                                       "fleet: all counted, the flight the clean one)")
+    soak.add_argument("what", choices=["kill-gcs", "fuzz", "forge"])
+    soak.add_argument("--per-kind", type=int, default=10_000,
+                      help="forge: datagrams of each kind, unsigned and wrong-key each "
+                           "(default 10,000)")
+    soak.add_argument("--speed", type=float, default=1.0,
+                      help="forge: the forged flight's clock, x wall (lockstep; default 1)")
     soak.add_argument("--runs", type=int, default=20, help="kill-gcs: how many runs (default 20)")
     soak.add_argument("--messages", type=int, default=1_000_000,
                       help="fuzz: valid-CRC random messages to send in all (default 1,000,000)")
     soak.add_argument("--rate", type=float, default=1000.0,
                       help="fuzz: datagrams a second (default 1000)")
     soak.add_argument("--mission", default="paper-obstacles",
-                      help="fuzz: the mission flown (built-in name or TOML file)")
+                      help="fuzz, forge: the mission flown (built-in name or TOML file)")
     soak.add_argument("--seed", type=int, help="seed of the kill times")
     soak.add_argument("--out", help="where the runs go (default runs/soak-WHAT-TIME)")
     soak.add_argument("--json", action="store_true", help="one JSON object on stdout")

@@ -399,7 +399,9 @@ def main_gcs(args) -> int:
                           signing=process_signing(args, contract.LINK_ID_GCS))
     forward = [contract.parse_addr(a) for a in args.forward]
     events = EventLog(out / "events.jsonl" if out is not None else None)
-    gs = GroundStation(mission, link, forward=forward, events=events)
+    n = mission.world.n_uavs
+    gs = GroundStation(mission, link, forward=forward, events=events,
+                       onboard_port=lambda i: ports.onboard(i) if 1 <= i <= n else None)
     beta = BetaPathsAhead(mission) if out is not None and mission.planner is not None else None
     log(f"{mission.name}: listening on {link.port}, forwarding to {forward}")
     interrupted = False

@@ -157,14 +157,20 @@ class FirstHalf:
 class GroundStation:
     def __init__(self, mission: Mission, link: transport.Link, *,
                  forward: list[tuple[str, int]] = (), start_timeout_s: float = 600.0,
-                 events: EventLog | None = None) -> None:
+                 events: EventLog | None = None, onboard_port=lambda i: None) -> None:
         self.mission = mission
         self.link = link
         self.forward = list(forward)
         self.m = mission.world.n_uavs
         self.source = make_source(mission)
         self.start_timeout_s = start_timeout_s
-        self.onboard: dict[int, tuple[str, int]] = {}
+        # each onboard's address, from its heartbeats (a restarted one: its new one); unsigned,
+        # a forged heartbeat does not move a live onboard (inbound.OnboardAddresses)
+        self.addresses = inbound.OnboardAddresses(
+            mission.failsafe.heartbeat_timeout_s, authenticated=link.signing is not None,
+            contract_port=onboard_port)
+        self.onboard: dict[int, tuple[str, int]] = self.addresses.address
+        self._last_addr: tuple[str, int] | None = None  # the sender of the message in hand
         self.vehicles: set[int] = set()
         self.started: set[int] = set()
         self.ready: set[int] = set()  # onboards whose pre-flight is done
@@ -233,10 +239,23 @@ class GroundStation:
                 return
             self.telemetry_window.take(t, now)
         peer = _peer_of(ev)
+        if peer is not None and peer.startswith("onboard ") and not self._from_onboard(ev):
+            self._refuse("an onboard's message from an address other than the one it has "
+                         "(unsigned: a forged sender)")
+            return
         if peer is not None:
             self.liveness.heard(peer, time.monotonic())
         if not self._record(ev):
             self._control(ev)
+
+    def _from_onboard(self, ev) -> bool:
+        """Whether onboard ``ev.system``'s (or ``ev.uav``'s) message came from where it is:
+        its heartbeats may move it (``inbound.OnboardAddresses``), the rest must match."""
+        i = ev.system if isinstance(ev, events.Heartbeat | events.CommandAck) else ev.uav
+        if isinstance(ev, events.Heartbeat):
+            return self.addresses.heard(i, self._last_addr, time.monotonic())
+        kept = self.onboard.get(i)
+        return self.addresses.authenticated or kept is None or kept == self._last_addr
 
     def _record(self, ev) -> bool:
         """Telemetry into the recorders (and the outer instants it carries); False for any
@@ -268,7 +287,6 @@ class GroundStation:
         """The fleet's heartbeats and acknowledgements."""
         match ev:
             case events.Heartbeat(component=contract.COMP_ONBOARD) as beat:
-                self.onboard[beat.system] = self._last_addr  # a restarted onboard: its new one
                 self._process_state(f"onboard {beat.system}", beat.system_status)
                 if beat.ready:
                     self.ready.add(beat.system)

@@ -90,6 +90,17 @@ def test_a_new_stream_more_than_a_minute_behind_is_refused():
     assert rx.verify_all(frame) == b"" and rx.stats.replayed == 1
 
 
+def test_a_process_own_frames_sent_back_to_it_are_replays():
+    """A forward (or an attacker) reflecting a process's own signed frames back to it: the
+    stream is the process's own, "heard" up to its newest frame, so they are replays, not a new
+    stream a minute's grace would let in; another sender's same ids on its own link id are."""
+    me = signing.Signing(KEY, link_id=250)
+    mine = me.sign(_frame(system=255, component=190))
+    assert me.verify_all(mine) == b"" and me.stats.replayed == 1 and me.stats.verified == 0
+    other = signing.Signing(KEY, link_id=1)  # the same system/component on another link id
+    assert len(_parse(me.verify_all(other.sign(_frame(system=255, component=190))))) == 1
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=300))
 def test_verify_never_raises_and_passes_nothing_unsigned(data):

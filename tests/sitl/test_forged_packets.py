@@ -232,36 +232,12 @@ def test_the_ground_station_refuses_telemetry_stamped_outside_the_fleet_clock(mi
 
 def _forgeries(ports: contract.Ports) -> list[tuple[bytes, int]]:
     """Issue 13's forged packets that need no key to refuse (a wrong sender, a stamp off the
-    clock, a value out of range), as (datagram, port)."""
-    def pack(system, component, msg):
-        mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
-        return msg(mav).pack(mav)
+    clock, a value out of range), as (datagram, port): the soak's kinds but those only a key
+    tells (from the right source) and the random ones."""
+    from slungload.forge_soak import forgery_kinds
 
-    out = []
-    for k in range(0, 120, 7):  # way-points "from 42.190" for slots across the flight
-        for i in range(1, 5):
-            out.append((pack(42, contract.COMP_GCS, lambda m, k=k, i=i: contract.waypoint(
-                m, k * 0.5, i, np.array([60.0, 60.0]), 10.0)), ports.onboard(i)))
-    out.append((pack(3, contract.COMP_ONBOARD, lambda m: m.hil_actuator_controls_encode(
-        2**63 - 1, [0.0] * 16, 0, 0)), ports.physics))
-    out.append((pack(42, contract.COMP_GCS, lambda m: m.command_long_encode(
-        2, contract.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)),
-        ports.onboard(2)))
-    for t_s in (1e6, 5e6):
-        out.append((pack(4, contract.COMP_AUTOPILOT, lambda m, t_s=t_s: contract.odometry(
-            m, contract.VehicleTruth(t_s, *HOVER))), ports.onboard(4)))
-    nan_velocity = (HOVER[0], np.full(3, math.nan), HOVER[2], HOVER[3])
-    out.append((pack(4, contract.COMP_AUTOPILOT, lambda m: contract.odometry(
-        m, contract.VehicleTruth(1.0, *nan_velocity))), ports.onboard(4)))
-    out.append((pack(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT,
-                     lambda m: m.local_position_ned_encode(2**32 - 1, 100.0, 100.0, -8.0,
-                                                          0, 0, 0)), ports.gcs))
-    out.append((pack(contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT,
-                     lambda m: m.named_value_float_encode(700, b"tensX", 1.0)), ports.gcs))
-    out.append((pack(42, 1, lambda m: m.param_set_encode(
-        contract.SYS_PAYLOAD, 1, contract.PARAM_TURBULENCE.encode(), 14.5,
-        mavlink.MAV_PARAM_TYPE_REAL32)), ports.physics))
-    return out
+    return [make(k) for name, make in forgery_kinds(ports, 4).items()
+            if "right source" not in name and "random" not in name for k in range(20)]
 
 
 def _fly_short_mission_under(tmp_path, spray, *sitl_flags):
@@ -333,93 +309,33 @@ def test_a_lockstep_flight_under_forged_packets_flies_as_the_clean_one(tmp_path)
         assert "refused" in logs[name], name
 
 
-def _forgeries_from_the_right_sources(ports: contract.Ports) -> list[tuple[bytes, int]]:
-    """What only a key tells from the real thing: packets "from" the very peers the contract
-    names, in range and on the clock (motors off for UAV 3 now, a disarm "from the GCS", the
-    fleet's heartbeats, a way-point 20 m off)."""
-    def pack(system, component, msg):
-        mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
-        return msg(mav).pack(mav)
-
-    out = []
-    for k in range(0, 60):
-        out.append((pack(3, contract.COMP_ONBOARD, lambda m, k=k: m.hil_actuator_controls_encode(
-            int(k * 0.5e6), [0.0] * 16, 0, 0)), ports.physics))
-        out.append((pack(contract.SYS_GCS, contract.COMP_GCS, lambda m, k=k: contract.waypoint(
-            m, k * 0.5, 1, np.array([10.0, 30.0]), 10.0)), ports.onboard(1)))
-    out.append((pack(contract.SYS_GCS, contract.COMP_GCS, lambda m: m.command_long_encode(
-        2, contract.COMP_ONBOARD, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)),
-        ports.onboard(2)))
-    for i in range(1, 5):
-        out.append((pack(i, contract.COMP_ONBOARD, lambda m: contract.heartbeat(
-            m, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
-            state=mavlink.MAV_STATE_STANDBY)), ports.gcs))
-    return out
-
-
 @pytest.mark.slow
 def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_path):
-    """Signing on (the default): every forgery unsigned, the same signed with a wrong key, and
-    the fleet's own datagrams replayed (taken from the ground station's forward port) are
-    sprayed at every process through a lockstep flight of the short mission: it flies as the
-    in-process run does, and every process counted them as unsigned, bad-signature, replayed."""
-    from mavlink_fleet import signing
+    """Signing on (the default), the suite's short version of ``slungload soak forge``: every
+    kind of issue 13's forgeries unsigned and signed with a wrong key, and the fleet's own
+    datagrams replayed to the ground station, through a flight of the short mission: each
+    process counted exactly what was sent to it (less at most what the kernel dropped for a
+    full socket buffer, reported), nothing reached the contract's checks, and every metric is
+    the clean lockstep flight's."""
+    from sitl_helpers import short_mission_file
 
-    sent = {"unsigned": 0, "wrong key": 0, "replayed": 0}
-    to_physics_sent, physics_round = [0], [0]
+    from slungload.forge_soak import soak_forge
 
-    def spray(ports, out, stop):
-        forged = _forgeries(ports) + _forgeries_from_the_right_sources(ports)
-        wrong = signing.Signing(signing.new_key(), link_id=7)
-        wrong_key = [(wrong.sign_all(data), port) for data, port in forged]
-        physics_round[0] = sum(port == ports.physics for _, port in forged)
-        capture = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the forward, as a viewer
-        capture.bind(("127.0.0.1", ports.gcs_forward))
-        capture.settimeout(0.2)
-
-        def physics_says(what: str) -> bool:
-            log = out / "logs" / "physics.log"
-            return log.is_file() and what in log.read_text()
-
-        while not physics_says("; ready") and not stop.wait(0.05):
-            pass  # counted from here: the physics' socket is bound ...
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        targets = [ports.physics, ports.gcs] + [ports.onboard(i) for i in range(1, 5)]
-        while not stop.is_set():
-            listening = not physics_says("stopped at t")  # ... to here: it has closed it
-            for (data, port), (bad, _) in zip(forged, wrong_key, strict=True):
-                if port == ports.physics and not listening:
-                    continue
-                sock.sendto(data, ("127.0.0.1", port))
-                sock.sendto(bad, ("127.0.0.1", port))
-                to_physics_sent[0] += port == ports.physics
-            sent["unsigned"] += len(forged)
-            sent["wrong key"] += len(wrong_key)
-            try:  # the fleet's real, signed datagrams, sent again to everyone
-                real = capture.recv(65536)
-                for port in targets:
-                    sock.sendto(real, ("127.0.0.1", port))
-                sent["replayed"] += len(targets)
-            except TimeoutError:
-                pass
-            stop.wait(2 * len(forged) / 1000.0)
-        sock.close()
-        capture.close()
-
-    out, stats = _fly_short_mission_under(tmp_path, spray)
-    # the forgeries sent while the physics listened were dropped and counted (at least: a
-    # shared host's other fleets may send it more; less at most one round: the physics may
-    # stop reading within the round that saw it still running), none let through
-    print(f"sprayed {sent}; physics: {to_physics_sent[0]} unsigned and as many wrong-key "
-          f"datagrams sent to it; {stats['signing']}")
-    assert stats["signing"]["unsigned"] >= to_physics_sent[0] - physics_round[0] > 0
-    assert stats["signing"]["bad_signature"] >= to_physics_sent[0] - physics_round[0]
-    assert stats["refused"] == 0  # nothing forged got as far as the contract's checks
-    for name in ("onboard_1", "onboard_2", "gcs"):
-        text = (out / "logs" / f"{name}.log").read_text()
-        line = next(ln for ln in text.splitlines() if "signing:" in ln)
-        print(f"  {line}")
-        assert "refused 0 unsigned" not in line and " 0 with a bad signature" not in line, line
+    summary = soak_forge(300, tmp_path / "soak", mission=str(short_mission_file(tmp_path)),
+                         speed=1.0, window_s=15.0)
+    kernel = summary["kernel_receive_buffer_drops"] or 0
+    assert summary["returncode"] == 0 and summary["tracebacks"] == []
+    assert summary["rounds"] == 300 and len(summary["kinds"]) >= 16
+    assert summary["sent"]["replayed_frames"] > 300  # a forward datagram holds several
+    for name, p in summary["per_process"].items():
+        sent, counted = p["sent"], p["counted"]
+        assert counted is not None, f"{name} wrote no signing line"
+        assert sent[0] > 0 and sent[1] > 0, name
+        for want, got in zip(sent, counted, strict=True):
+            assert want - kernel <= got <= want, (name, sent, counted, kernel)
+    assert summary["physics_refused_by_contract"] == 0
+    assert summary["metrics"]["completed"] is True
+    assert summary["metrics_differ"] == [], (summary["metrics"], summary["clean_metrics"])
 
 
 def test_the_ground_station_keeps_stray_telemetry_out_of_its_streams(mission):
@@ -522,3 +438,42 @@ def test_a_restarted_onboard_takes_its_window_far_from_t0(mission):
         for ln in (tx, gcs, link):
             ln.close()
         sink.close()
+
+
+def test_unsigned_a_forged_onboard_heartbeat_moves_no_live_onboard(mission):
+    """Signing off (issue 13: forged HEARTBEATs "from 1..4.191" became the ground station's
+    fleet): an onboard's address, once heard, is not moved by a heartbeat from elsewhere while
+    the onboard lives; the contract's port displaces a stranger's; a silent one may move."""
+    from mavlink_fleet.inbound import OnboardAddresses
+    from slungload.processes.gcs_node import GroundStation
+
+    book = OnboardAddresses(3.0, authenticated=False, contract_port=lambda i: 14600 + i)
+    real, forger = ("127.0.0.1", 14602), ("127.0.0.1", 40000)
+    assert book.heard(2, forger, 0.0)  # first heard, before the onboard: kept ...
+    assert book.heard(2, real, 0.5) and book.address[2] == real  # ... until the contract's port
+    assert not book.heard(2, forger, 1.0) and book.address[2] == real
+    assert book.heard(2, real, 2.5) and not book.heard(2, forger, 5.0)  # alive: 2.5 s silent
+    assert book.heard(2, ("10.0.0.9", 5555), 5.6)  # silent 3.1 s: restarted elsewhere
+    assert OnboardAddresses(3.0, authenticated=True).heard(2, forger, 0.0)
+
+    link = transport.Link(0, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS)
+    try:
+        gs = GroundStation(mission, link, onboard_port=lambda i: 14600 + i)
+        rx = mavlink.MAVLink(None)
+
+        def beat(addr, state):
+            mav = mavlink.MAVLink(None, srcSystem=2, srcComponent=contract.COMP_ONBOARD)
+            gs._last_addr = addr
+            for m in rx.parse_buffer(contract.heartbeat(
+                    mav, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+                    state=state).pack(mav)):
+                gs._dispatch(m)
+
+        beat(real, mavlink.MAV_STATE_STANDBY)
+        assert gs.onboard[2] == real and 2 in gs.ready
+        gs.flying, gs.started = True, {2}
+        beat(forger, mavlink.MAV_STATE_STANDBY)  # "restarted": would be re-armed at the forger
+        assert gs.onboard[2] == real and gs.started == {2} and 2 not in gs.rejoining
+        assert gs.refusals.total == 1
+    finally:
+        link.close()
