@@ -134,7 +134,7 @@ def _progress(text: str) -> None:
 def bench_sitl(repeats: int = 3, fleet_sizes: tuple[int, ...] = (4, 16, 32)) -> dict:
     """Lockstep (as fast as possible) real-time factor of paper-obstacles flown by M UAVs
     (``fleet_mission``; the flight: simulated seconds per wall second from the first integrated
-    step to the last, start-up excluded) and, free-running in real time with M = 16, the
+    step to the last, start-up excluded; signed, the default, and M = 4 also unsigned) and, free-running in real time with M = 16, the
     fraction of inner-loop steps whose motor command came late (the steps after the mission,
     when the onboards have stopped, excluded); medians over ``repeats`` runs of each, every
     run's figure beside them."""
@@ -156,6 +156,16 @@ def bench_sitl(repeats: int = 3, fleet_sizes: tuple[int, ...] = (4, 16, 32)) -> 
                 _progress(f"lockstep M = {m}, run {r + 1}/{repeats}: x"
                           f"{factors[str(m)][-1]:.2f} real time, completed "
                           f"{metrics['completed']}")
+        unsigned = []  # M = 4 again without signing: what signing costs a whole fleet
+        if 4 in fleet_sizes:
+            for r in range(repeats):
+                out = Path(tmp) / f"lockstep_m4_unsigned_{r}"
+                run_sitl(fleet_mission(4), out, speed=math.inf, port_offset=40,
+                         log=lambda s: None, signing_key=None)
+                stats = json.loads((out / "physics_stats.json").read_text())
+                unsigned.append(stats["flight_sim_s"] / stats["flight_wall_s"])
+                _progress(f"lockstep M = 4 unsigned, run {r + 1}/{repeats}: x"
+                          f"{unsigned[-1]:.2f} real time")
         free = []  # (missed fraction, steps, longest late run, completed, E_mean)
         for r in range(repeats):
             out = Path(tmp) / f"free16_{r}"
@@ -175,6 +185,9 @@ def bench_sitl(repeats: int = 3, fleet_sizes: tuple[int, ...] = (4, 16, 32)) -> 
            "lockstep_completed_m": outcomes}
     if "4" in factors:
         out["lockstep_realtime_factor"] = round(statistics.median(factors["4"]), 1)
+    if unsigned:
+        out["lockstep_realtime_factor_m4_unsigned"] = round(statistics.median(unsigned), 2)
+        out["lockstep_realtime_factors_m4_unsigned"] = [round(x, 2) for x in unsigned]
     out.update({"free_running_m16_missed_fraction": round(missed, 5),
                 "free_running_m16_missed_fractions": [round(p[0], 5) for p in free],
                 "free_running_m16_steps": steps,
@@ -226,7 +239,22 @@ def bench_codec(n: int = 2000) -> dict:
         out[name] = {f"{case}_us_{temp}": _median_us(fn, n, ev)
                      for temp, ev in (("hot", None), ("cold", evict))
                      for case, fn in cases.items()}
+        out[name].update(_signing_us(data, n))
     return out
+
+
+def _signing_us(frame: bytes, n: int) -> dict:
+    """MAVLink 2 signing of one frame: microseconds to sign it, and to verify a signed one
+    (each new on its stream, the path every real frame takes), hot."""
+    from mavlink_fleet import signing
+
+    key = bytes(range(32))
+    tx, rx = signing.Signing(key, link_id=1), signing.Signing(key, link_id=2)
+    signed = iter([tx.sign(frame) for _ in range(n)])
+    sign_us = _median_us(lambda: tx.sign(frame), n, None)
+    verify_us = _median_us(lambda: rx.verify_all(next(signed)), n, None)
+    assert rx.stats.verified == n  # each one taken: the verified path was timed
+    return {"sign_us_hot": sign_us, "verify_us_hot": verify_us}
 
 
 def bench_onboard(n_states: int = 3000, repeats: int = 3) -> dict:

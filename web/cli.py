@@ -129,6 +129,8 @@ def main_web(args: argparse.Namespace) -> int:
         _shutdown(server)
         if (report := shaper_report(shaper)) is not None:
             print(f"[web] {report}", file=sys.stderr, flush=True)
+        if listener.signing is not None:
+            print(f"[web] {listener.signing.stats.summary()}", file=sys.stderr, flush=True)
     return 0
 
 
