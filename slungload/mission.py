@@ -19,6 +19,8 @@ range, is refused with a message naming the file, the line, the field and the al
     [completion]                groundstation.metrics.CompletionCriteria
     [failsafe]                  common.failsafe_params.FailsafeParams: peer time-outs, hold,
                                 landing, the physics' command time-out
+    [origin]                    common.geodetic.GeodeticOrigin: lat_deg, lon_deg, alt_amsl_m of
+                                NED (0, 0, 0) (default: PX4's SITL home, Zurich)
 
 Derived, not repeated (a file may not set them): formation.n_uavs, formation.uav_radius_m and
 formation.wire_length_m come from [world], [vehicle] and [wires]; planner.dt_s and
@@ -43,6 +45,7 @@ import numpy as np
 
 from common.airframe import VehicleParams
 from common.failsafe_params import FailsafeParams
+from common.geodetic import GeodeticOrigin
 from common.toml_io import toml_value
 from common.validation import check_positive, check_range, check_vector
 from groundstation.formation import FormationParams
@@ -95,6 +98,8 @@ class Mission:
     inner: InnerLoopParams
     completion: CompletionCriteria
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
+    # where NED (0, 0, 0) is on the Earth (common.geodetic): the map position of every vehicle
+    origin: GeodeticOrigin = field(default_factory=GeodeticOrigin)
     zones: tuple[NoFlyZone, ...] = ()
     planner: PlannerParams | None = None
     trajectory: CircleTrajectory | None = None
@@ -213,7 +218,7 @@ class _Context:
 
 
 SECTIONS = ("world", "vehicle", "payload", "wires", "atmosphere", "flight", "formation", "mpc",
-            "inner", "planner", "zones", "trajectory", "completion", "failsafe")
+            "inner", "planner", "zones", "trajectory", "completion", "failsafe", "origin")
 
 
 def tube_geometry(mpc: MpcParams) -> tuple[float, np.ndarray, np.ndarray]:
@@ -271,6 +276,7 @@ def parse_mission(text: str, path: str = "<mission>") -> Mission:
     inner = _build(InnerLoopParams, inner_table, "mission.inner", ctx)
     completion = _build(CompletionCriteria, table("completion"), "mission.completion", ctx)
     failsafe = _build(FailsafeParams, table("failsafe"), "mission.failsafe", ctx)
+    origin = _build(GeodeticOrigin, table("origin"), "mission.origin", ctx)
 
     form_table = dict(table("formation"))
     fixed_form = {"n_uavs": world.n_uavs, "uav_radius_m": vehicle.radius_m,
@@ -309,7 +315,8 @@ def parse_mission(text: str, path: str = "<mission>") -> Mission:
                             f"l_max/2 = {formation.l_max_m / 2:.3f} m so wires clear the zone")
     return Mission(name=str(name), seed=seed, world=world, atmosphere=atmosphere, flight=flight,
                    formation=formation, mpc=mpc, inner=inner, completion=completion,
-                   failsafe=failsafe, zones=tuple(zones), planner=planner, trajectory=trajectory, source_path=path)
+                   failsafe=failsafe, origin=origin, zones=tuple(zones), planner=planner,
+                   trajectory=trajectory, source_path=path)
 
 
 def load_mission(name_or_path: str) -> Mission:
@@ -375,6 +382,7 @@ def mission_to_toml(m: Mission) -> str:
         out += _table_lines("trajectory", m.trajectory) + [""]
     out += _table_lines("completion", m.completion) + [""]
     out += _table_lines("failsafe", m.failsafe) + [""]
+    out += _table_lines("origin", m.origin) + [""]
     for z in m.zones:
         out += ["[[zones]]"] + _table_lines("x", z)[1:] + [""]
     return "\n".join(out)

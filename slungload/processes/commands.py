@@ -226,7 +226,7 @@ def main_physics(args) -> int:
                        standin_loops=loops, altitude_m=mission.flight.altitude_m,
                        telemetry_hz=args.telemetry_hz, outer_dt_s=mission.mpc.dt_s,
                        failsafe=mission.failsafe, failsafe_loops=failsafe_loops,
-                       **resend)
+                       origin=mission.origin, **resend)
     mode = clock_text(speed, free_running=args.free_running)
     if args.autopilot_standin:
         mode += f", stand-in {args.autopilot_standin} autopilots"

@@ -35,8 +35,10 @@ import numpy as np
 
 from common.failsafe_params import FailsafeParams
 from common.frames import ned_to_body
-from mavlink_fleet import codec, contract, inbound, transport
+from common.geodetic import GeodeticOrigin
+from mavlink_fleet import codec, contract, inbound, transport, vehicle_report
 from mavlink_fleet.contract import mavlink
+from vehicle_sim.battery import Batteries, BatteryParams
 from vehicle_sim.world import World
 
 
@@ -60,8 +62,17 @@ class PhysicsNode:
                  standin_links: list[transport.Link] | None = None, standin_loops=None,
                  altitude_m: float = 10.0, telemetry_hz: float = contract.TELEMETRY_HZ,
                  outer_dt_s: float = 0.5, failsafe: FailsafeParams | None = None,
-                 failsafe_loops=None) -> None:
+                 failsafe_loops=None, origin: GeodeticOrigin | None = None,
+                 battery: BatteryParams | None = None) -> None:
         self.world = world
+        # each vehicle as a MAVLink vehicle for a ground station (mavlink_fleet.vehicle_report):
+        # where it is on the map, its mode, its battery, at rates SET_MESSAGE_INTERVAL may set
+        self.origin = origin or GeodeticOrigin()
+        self.batteries = Batteries(battery or BatteryParams(), world.config.n_uavs)
+        self.report_rates = [vehicle_report.ReportRates() for _ in range(world.config.n_uavs)]
+        home = world.uav_views()[0].copy()
+        home[:, 2] = 0.0  # started in the air: home is the ground below the start
+        self.home_ned_m = home
         self._telemetry_every = _steps_per_sample(telemetry_hz, inner_dt_s, outer_dt_s)
         self.link = link
         self.onboard = onboard_addrs
@@ -134,6 +145,7 @@ class PhysicsNode:
             for i in range(self.m):
                 link.queue(contract.named_float(link.mav, t, contract.tension_name(i + 1), s.wire_tension_n[i]),
                            self.gcs)
+            self._report_vehicles(s)
         beat = time.monotonic()
         if beat - self._last_beat >= 1.0 and self.gcs is not None:
             self._last_beat = beat
@@ -143,10 +155,10 @@ class PhysicsNode:
             if not self.lockstep:  # free-running: the late motor commands so far
                 link.queue(contract.named_float(link.mav, t, contract.NAME_LATE_COMMANDS,
                                             float(self.stats.missed)), self.gcs)
+            pos = self.world.uav_views()[0]
             for i in range(self.m):
                 link.mav.srcSystem, link.mav.srcComponent = i + 1, contract.COMP_AUTOPILOT
-                link.queue(contract.heartbeat(link.mav, mavlink.MAV_TYPE_QUADROTOR,
-                                          mavlink.MAV_AUTOPILOT_GENERIC), self.gcs)
+                link.queue(vehicle_report.heartbeat(link.mav, self._phase(i, pos[i])), self.gcs)
             # the physics' own state: STANDBY (compiled, bound, waiting for the fleet), ACTIVE
             # (the clock runs)
             link.mav.srcSystem = contract.SYS_PAYLOAD
@@ -154,6 +166,47 @@ class PhysicsNode:
             link.queue(contract.heartbeat(link.mav, mavlink.MAV_TYPE_GENERIC,
                                       mavlink.MAV_AUTOPILOT_INVALID, state=state), self.gcs)
         link.flush()  # the GCS's telemetry of this step: one datagram
+
+    def _phase(self, i: int, position_ned_m: np.ndarray) -> vehicle_report.VehiclePhase:
+        """What UAV i (0-based) is doing: flown by its onboard, waiting, held or landed by the
+        failsafe (vehicle_report's table of modes)."""
+        vr = vehicle_report
+        if self.in_failsafe[i]:
+            p = self.failsafe_params
+            if self.world.time_s - self._fs_since[i] < p.command_hold_s:
+                return vr.VehiclePhase(True, vr.MODE_HOLD, mavlink.MAV_STATE_CRITICAL,
+                                       mavlink.MAV_LANDED_STATE_IN_AIR)
+            down = -position_ned_m[2] <= p.land_altitude_m + 0.05
+            return vr.VehiclePhase(not down, vr.MODE_LAND, mavlink.MAV_STATE_CRITICAL,
+                                   mavlink.MAV_LANDED_STATE_ON_GROUND if down
+                                   else mavlink.MAV_LANDED_STATE_LANDING)
+        if self._cmd_time[i] >= 0:
+            return vr.VehiclePhase(True, vr.MODE_OFFBOARD, mavlink.MAV_STATE_ACTIVE,
+                                   mavlink.MAV_LANDED_STATE_IN_AIR)
+        return vr.VehiclePhase(True, vr.MODE_HOLD, mavlink.MAV_STATE_STANDBY,
+                               mavlink.MAV_LANDED_STATE_IN_AIR)
+
+    def _report_vehicles(self, s) -> None:
+        """At a telemetry instant: each vehicle's battery drawn down over the period, and the
+        vehicle reports due by the wall clock queued to the GCS."""
+        kf = self.world.config.vehicle.thrust_coefficient_n_s2
+        self.batteries.draw(kf * s.rotor_speed_rad_s ** 2, self.dt * self._telemetry_every)
+        now = time.monotonic()
+        link = self.link
+        for i in range(self.m):
+            due = self.report_rates[i].due(now)
+            if not due:
+                continue
+            b = self.batteries.reading(i)
+            sample = vehicle_report.VehicleSample(
+                s.time_s, s.uav_position_ned_m[i], s.uav_velocity_ned_m_s[i], s.uav_quat_wxyz[i],
+                s.uav_rate_frd_rad_s[i], b.voltage_v, b.current_a, b.remaining_frac,
+                b.consumed_mah, float(np.mean(self._cmd[i])))
+            phase = self._phase(i, s.uav_position_ned_m[i])
+            link.mav.srcSystem, link.mav.srcComponent = i + 1, contract.COMP_AUTOPILOT
+            for name in due:
+                link.queue(vehicle_report.encode(link.mav, name, sample, phase, self.origin,
+                                                 self.home_ned_m[i]), self.gcs)
 
     def _receive(self, timeout_s: float) -> None:
         if self.standin is not None:
