@@ -18,7 +18,8 @@ starts in the air: armed from the start until it is on the ground).
 Default rates (Hz of wall-clock time, as a ground station's link counts them; PX4's and
 ArduPilot's usual telemetry rates on a GCS link are of this order): HEARTBEAT 1 (always; not
 settable), SYS_STATUS 1, GLOBAL_POSITION_INT 10, GPS_RAW_INT 5, ATTITUDE 10,
-VFR_HUD 4, EXTENDED_SYS_STATE 1, HOME_POSITION 0.5, GPS_GLOBAL_ORIGIN 0.2, BATTERY_STATUS 1.
+VFR_HUD 4, EXTENDED_SYS_STATE 1, HOME_POSITION 1 (at 0.5 Hz MAVSDK 4.1 let its
+is_home_position_ok drop between two), GPS_GLOBAL_ORIGIN 0.2, BATTERY_STATUS 1.
 LOCAL_POSITION_NED and ATTITUDE_QUATERNION go at the telemetry rate (50 Hz) as before. Lat/lon
 come from the mission's origin (``common.geodetic``); GPS_RAW_INT is the truth as a 3D fix
 (HDOP 0.8, 12 satellites). No sockets, no I/O.
@@ -49,7 +50,7 @@ MODE_LAND = px4_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND)
 
 DEFAULT_RATES_HZ = {
     "SYS_STATUS": 1.0, "GLOBAL_POSITION_INT": 10.0, "GPS_RAW_INT": 5.0,
-    "ATTITUDE": 10.0, "VFR_HUD": 4.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 0.5,
+    "ATTITUDE": 10.0, "VFR_HUD": 4.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 1.0,
     "GPS_GLOBAL_ORIGIN": 0.2, "BATTERY_STATUS": 1.0,
 }
 MAX_RATE_HZ = 50.0  # at most the telemetry rate: the physics reports at its telemetry instants

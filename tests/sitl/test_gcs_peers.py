@@ -1,0 +1,119 @@
+"""A real ground-station peer on the forward port (issue 14): MAVSDK (its C++ core, through the
+mavsdk Python package) connected to 14550 + offset during a SITL flight of the short mission
+finds systems 1..M and 100 and no other, and reads each UAV as a vehicle: on the map (lat/lon
+through the mission's origin, to < 0.1 m of its NED position), armed, in the air, in a named
+flight mode, with a battery and every health check passed."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+from sitl_helpers import free_offset, short_mission_file  # noqa: E402
+
+from mavlink_fleet import contract  # noqa: E402
+from slungload.mission import load_mission  # noqa: E402
+
+pytestmark = pytest.mark.slow
+DEADLINE_S = 600.0
+
+
+def _mavsdk():
+    try:
+        import mavsdk
+        from mavsdk.plugins.telemetry import FlightMode, Telemetry
+    except (ImportError, OSError) as exc:  # the package, or its bundled library
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"CI needs MAVSDK for the peer tests: {exc}")
+        pytest.skip(f"no MAVSDK: {exc} (pip install mavsdk)")
+    return mavsdk, Telemetry, FlightMode
+
+
+def test_mavsdk_sees_each_uav_as_a_vehicle_on_the_map(tmp_path):
+    mavsdk, Telemetry, FlightMode = _mavsdk()
+    mission_file = short_mission_file(tmp_path)
+    mission = load_mission(str(mission_file))
+    m = mission.world.n_uavs
+    offset = free_offset()
+    ports = contract.Ports.shifted(offset)
+    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
+        mavsdk.ComponentType.GROUND_STATION))
+    result = sdk.add_any_connection(f"udpin://127.0.0.1:{ports.gcs_forward}")
+    assert result == mavsdk.ConnectionResult.SUCCESS, result
+    out = tmp_path / "run"
+    # x1: the flight lasts its 26.5 s of simulated time in wall time, long enough to look
+    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
+                             str(mission_file), "--speed", "1", "--no-web", "--json", "--out",
+                             str(out), "--port-offset", str(offset)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen: dict[int, dict] = {}  # each UAV's first state that looked flying the mission
+    last: dict[int, dict] = {}
+    try:
+        telemetry: dict[int, object] = {}
+        deadline = time.monotonic() + DEADLINE_S
+        while time.monotonic() < deadline and proc.poll() is None:
+            for system in sdk.get_systems():
+                sid = system.get_system_id()
+                if sid not in telemetry:
+                    telemetry[sid] = Telemetry(system)
+            for sid, tel in telemetry.items():
+                if sid in seen or not 1 <= sid <= m:
+                    continue
+                pos, battery = tel.position(), tel.battery()
+                state = {"armed": tel.armed(), "in_air": tel.in_air(),
+                         "mode": FlightMode(tel.flight_mode()).name,
+                         "health": tel.health_all_ok(),
+                         "lat": pos.latitude_deg, "lon": pos.longitude_deg,
+                         "alt": pos.absolute_altitude_m, "volts": battery.voltage_v,
+                         "remaining": battery.remaining_percent}
+                last[sid] = state
+                if (state["armed"] and state["in_air"] and state["health"]
+                        and state["mode"] == "OFFBOARD"  # flown by its onboard's commands
+                        and math.isfinite(state["lat"]) and math.isfinite(state["volts"])):
+                    seen[sid] = state
+            if len(seen) == m:
+                break
+            time.sleep(0.2)
+        systems = sorted(s.get_system_id() for s in sdk.get_systems())
+        stdout, stderr = proc.communicate(timeout=DEADLINE_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sdk.destroy()
+    assert proc.returncode == 0, stderr[-3000:]
+    print(f"MAVSDK systems {systems}; UAV 1: {seen.get(1)}")
+    assert systems == [*range(1, m + 1), contract.SYS_PAYLOAD]  # no stray system
+    assert sorted(seen) == list(range(1, m + 1)), f"not every UAV looked flying: {last}"
+    for state in seen.values():
+        assert 0.0 < state["remaining"] <= 100.0 and 10.0 < state["volts"] < 20.0, state
+
+    # on the map: every GLOBAL_POSITION_INT the UAVs sent, back through the origin, is their
+    # LOCAL_POSITION_NED of the same instant to < 0.1 m; MAVSDK's positions are among them
+    local, glob = {}, {}
+    tlog = mavutil.mavlink_connection(str(out / "flight.tlog"))
+    while (msg := tlog.recv_match(type=["LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"])) is not None:
+        key = (msg.get_srcSystem(), msg.time_boot_ms)
+        if msg.get_srcComponent() != contract.COMP_AUTOPILOT or not 1 <= key[0] <= m:
+            continue
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            local[key] = (msg.x, msg.y, msg.z)
+        else:
+            glob[key] = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+    both = sorted(set(local) & set(glob))
+    assert len(both) >= 10 * m, (len(local), len(glob))
+    worst = 0.0
+    for key in both:
+        ned = mission.origin.to_ned(*glob[key])
+        worst = max(worst, math.dist(ned, local[key]))
+    print(f"{len(both)} GLOBAL_POSITION_INT vs LOCAL_POSITION_NED: worst {worst:.4f} m")
+    assert worst < 0.1
+    for sid, state in seen.items():
+        sent = [g for (s, _), g in glob.items() if s == sid]
+        assert min(math.dist((state["lat"], state["lon"]), g[:2]) for g in sent) < 1e-9
