@@ -12,12 +12,12 @@ where our dataclasses are packed into and unpacked from MAVLink.
                  i.191              NAMED_VALUE_FLOAT "mpc_stat", "mpc_ms" (gcs)     outer, 2 Hz
                  i.191              DEBUG_FLOAT_ARRAY "mpc_nom", array_id i: the MPC's
                                     nominal positions x^ north, east pairs (gcs)    outer, 2 Hz
-    gcs          255.190            SET_POSITION_TARGET_LOCAL_NED way-point with its
+    gcs          250.190            SET_POSITION_TARGET_LOCAL_NED way-point with its
                                     target time in time_boot_ms (onboard i)          outer, 2 Hz
-                 255.190            COMMAND_LONG arm / mission start (onboard i)      at start
-                 255.190            forwards every packet it receives (GCS port)     as received
-                 255.190            STATUSTEXT "mission: <state>[: reason]" (GCS port) 1 Hz
-    web          255.191            PARAM_SET "TURB_W20", COMMAND_LONG MAV_CMD_USER_1
+                 250.190            COMMAND_LONG arm / mission start (onboard i)      at start
+                 250.190            forwards every packet it receives (GCS port)     as received
+                 250.190            STATUSTEXT "mission: <state>[: reason]" (GCS port) 1 Hz
+    web          250.191            PARAM_SET "TURB_W20", COMMAND_LONG MAV_CMD_USER_1
                                     (gust) and DO_PAUSE_CONTINUE (physics, system 100) on demand
     physics      100.1              PARAM_VALUE, COMMAND_ACK (asker); NAMED_VALUE_FLOAT
                                     "turb_w20", free-running also "late_cmds" (gcs)  1 Hz
@@ -53,9 +53,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from common.frames import ned_to_body, odometry_to_ned
 from mavlink_fleet.codec import LAYOUTS, Outgoing
 
-SYS_GCS = 255
+SYS_GCS = 250  # away from 255, the default of QGroundControl and MAVProxy (DESIGN.md)
 COMP_GCS = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
-COMP_WEB = 191  # the web view speaks as 255.191
+COMP_WEB = 191  # the web view speaks as 250.191
 # MAVLink 2 signing link ids (mavlink_fleet.signing: a stream is link id, system, component)
 LINK_ID_PHYSICS = 0
 LINK_ID_GCS = 250

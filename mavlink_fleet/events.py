@@ -16,7 +16,7 @@ the replay read events, never message fields.
                                     NAMED_VALUE_FLOAT "mpc_stat"         MpcStatusReport
                                     NAMED_VALUE_FLOAT "mpc_ms"           MpcSolveTime
                                     DEBUG_FLOAT_ARRAY "mpc_nom"          MpcPrediction
-    gcs         255.190             HEARTBEAT (MAV_TYPE_GCS)             Heartbeat
+    gcs         250.190             HEARTBEAT (MAV_TYPE_GCS)             Heartbeat
                                     SET_POSITION_TARGET_LOCAL_NED        WaypointSent
                                     (way-point mask, to i.191)
                                     STATUSTEXT "mission: <state>[: why]" MissionStatus
@@ -51,7 +51,7 @@ MISSION_STATUS_PREFIX = "mission:"  # the ground station's STATUSTEXT "mission: 
 @dataclass(frozen=True, slots=True)
 class Heartbeat:
     """A fleet process's HEARTBEAT: onboard i (i.191), UAV i's autopilot (i.1), the physics
-    (100.1) or the ground station (255.190). ``system_status`` is MAV_STATE (readiness: the contract's docstring)."""
+    (100.1) or the ground station (250.190). ``system_status`` is MAV_STATE (readiness: the contract's docstring)."""
 
     system: int
     component: int
@@ -157,7 +157,7 @@ class MpcPrediction:
 
 @dataclass(frozen=True, slots=True)
 class WaypointSent:
-    """A way-point the ground station sent UAV ``uav`` (255.190 SET_POSITION_TARGET_LOCAL_NED
+    """A way-point the ground station sent UAV ``uav`` (250.190 SET_POSITION_TARGET_LOCAL_NED
     with the way-point type mask), for target time ``target_time_ms``."""
 
     uav: int
@@ -168,7 +168,7 @@ class WaypointSent:
 @dataclass(frozen=True, slots=True)
 class MissionStatus:
     """The ground station's mission state and its detail (the failure reason), from STATUSTEXT
-    "mission: <state>[: reason]" (255.190)."""
+    "mission: <state>[: reason]" (250.190)."""
 
     state: str
     detail: str

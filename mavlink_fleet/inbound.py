@@ -5,13 +5,13 @@ range of every field, in one place (the ground station and the web view read thr
     receiver     message                          only from          checked
     onboard i    ODOMETRY                         i.1                finite, |q| ~ 1, stamp in
                                                                      the clock's window
-                 SET_POSITION_TARGET_LOCAL_NED    255.190, to i.191  way-point mask, finite,
+                 SET_POSITION_TARGET_LOCAL_NED    250.190, to i.191  way-point mask, finite,
                                                                      inside the fence
-                 COMMAND_LONG, HEARTBEAT          255.190            (its commands: onboard_node)
+                 COMMAND_LONG, HEARTBEAT          250.190            (its commands: onboard_node)
     physics      HIL_ACTUATOR_CONTROLS            i.191, i in 1..M   finite, in [0, 1], stamped
                                                                      at or before the step
-                 PARAM_SET, COMMAND_LONG          255.190 (GCS),     (their ranges: the world)
-                                                  255.191 (web view)
+                 PARAM_SET, COMMAND_LONG          250.190 (GCS),     (their ranges: the world)
+                                                  250.191 (web view)
                  PARAM_REQUEST_READ               anyone (a read)
     GCS          telemetry (events.decode)        the physics        stamp in the fleet clock's
                                                                      window (StampWindow), in
@@ -116,7 +116,7 @@ class Waypoint:
 
 
 def waypoint(msg, uav_id: int) -> Waypoint | None:
-    """A ground-station way-point (255.190 SET_POSITION_TARGET_LOCAL_NED with the way-point
+    """A ground-station way-point (250.190 SET_POSITION_TARGET_LOCAL_NED with the way-point
     mask, to uav_id.191), its position finite; else None. The fence and the time window are
     the receiver's (it knows its clock and mission)."""
     if not from_gcs(msg):

@@ -23,7 +23,7 @@ from mavlink_fleet.link_shaper import LinkShaper
 from mavlink_fleet.signing import Signing
 from web.state import LiveState
 
-COMP_WEB = contract.COMP_WEB  # the view speaks as 255.191 (the ground station is 255.190)
+COMP_WEB = contract.COMP_WEB  # the view speaks as 250.191 (the ground station is 250.190)
 
 
 class Listener:

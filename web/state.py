@@ -11,8 +11,8 @@ its event by mavlink_fleet.events, which drops anything else):
     100.1    PARAM_VALUE TURB_W20, COMMAND_ACK           answers to the view's controls
     i.191    NAMED_VALUE_FLOAT mpc_stat                  MPC status of UAV i
     i.191    DEBUG_FLOAT_ARRAY mpc_nom                   MPC nominal prediction of UAV i
-    255.190  SET_POSITION_TARGET_LOCAL_NED (way-point)   UAV way-points by target time
-    255.190  STATUSTEXT "mission: <state>[: reason]"     mission state
+    250.190  SET_POSITION_TARGET_LOCAL_NED (way-point)   UAV way-points by target time
+    250.190  STATUSTEXT "mission: <state>[: reason]"     mission state
 
 The payload reference for a target time is recovered from the M UAV way-points of that time by
 inverting (9) (``SceneInfo.payload_reference``); E(i) of (27) is the payload's planar distance

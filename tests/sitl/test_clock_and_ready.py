@@ -23,6 +23,7 @@ from pymavlink import mavutil  # noqa: E402
 from sitl_helpers import free_offset, short_mission_file  # noqa: E402  (tests/sitl, on the test path)
 from waiting import wait_until  # noqa: E402
 
+from mavlink_fleet import contract  # noqa: E402
 from slungload.cli import outcome_lines  # noqa: E402
 from slungload.event_log import EventLog, EventTail, names_text  # noqa: E402
 from slungload.mission import load_mission, mission_to_toml  # noqa: E402
@@ -148,9 +149,9 @@ def test_no_waypoint_before_every_onboard_is_ready(tmp_path: Path):
     ready = _first_packet_time_us(tlog, beat(3, mavutil.mavlink.MAV_STATE_STANDBY))
     first_wp = _first_packet_time_us(
         tlog, lambda m: m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
-        and m.get_srcSystem() == 255)
+        and m.get_srcSystem() == contract.SYS_GCS)
     first_cmd = _first_packet_time_us(
-        tlog, lambda m: m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 255)
+        tlog, lambda m: m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == contract.SYS_GCS)
     assert booting is not None and ready is not None and first_wp is not None
     print(f"\nonboard 3 heard booting {ready - booting:.1f} s before it said ready; first "
           f"way-point {first_wp - ready:.2f} s after")

@@ -380,7 +380,7 @@ def test_the_ground_station_keeps_stray_telemetry_out_of_its_streams(mission):
 
 def test_the_ground_station_forwards_only_the_fleets_datagrams(mission):
     """A stranger's datagram goes no further than the ground station (with signing off a
-    fuzzer's pause "from 255.190" reached another fleet's physics through the forward)."""
+    fuzzer's pause "from 250.190" reached another fleet's physics through the forward)."""
     from slungload.processes.gcs_node import GroundStation
 
     viewer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -85,7 +85,7 @@ def test_lockstep_sitl_matches_the_in_process_run(tmp_path: Path):
     seqs: dict[tuple[int, int], list[int]] = {}  # what the GCS received, per source
     while (msg := log.recv_match()) is not None:
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
-        if src != 255:
+        if src != contract.SYS_GCS:
             seqs.setdefault((src, comp), []).append(msg.get_seq())
         if msg.get_type() == "LOCAL_POSITION_NED" and comp == 1 and 1 <= src <= 4:
             uav_at[(src, msg.time_boot_ms)] = np.array([msg.x, msg.y])
@@ -97,7 +97,7 @@ def test_lockstep_sitl_matches_the_in_process_run(tmp_path: Path):
             from_vehicle.add(src)
         elif msg.get_type() == "HEARTBEAT" and comp == 191:
             from_onboard.add(src)
-        elif msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and src == 255:
+        elif msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and src == contract.SYS_GCS:
             to_onboard.add(msg.target_system)
     assert from_vehicle >= {1, 2, 3, 4} and {100} <= from_vehicle
     assert from_onboard == {1, 2, 3, 4}

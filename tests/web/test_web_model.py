@@ -59,11 +59,11 @@ def streamed():
             send(contract.waypoint(tx, k * info.dt_s, i + 1, refs[k, i], info.altitude_m),
                  contract.SYS_GCS, contract.COMP_GCS)
 
-    send(tx.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: waiting"), 255, 190)
+    send(tx.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: waiting"), contract.SYS_GCS, contract.COMP_GCS)
     for _ in range(2):  # the ground station repeats the preload until every UAV started
         for k in range(n - 1):
             send_waypoint(k)
-    send(tx.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: flying"), 255, 190)
+    send(tx.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: flying"), contract.SYS_GCS, contract.COMP_GCS)
     dt_ms = round(info.dt_s * 1e3)
     sent_k = []
     for j, t in enumerate(s.time_s):
@@ -79,7 +79,7 @@ def streamed():
             send_waypoint(t_ms // dt_ms + n - 1)
             sent_k.append(t_ms // dt_ms + n - 1)
         clock.now += 0.01 / 2.0  # x2: a 10 ms step every 5 ms of wall time
-    send(tx.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: completed"), 255, 190)
+    send(tx.statustext_encode(mavlink.MAV_SEVERITY_INFO, b"mission: completed"), contract.SYS_GCS, contract.COMP_GCS)
     return state.snapshot(), result, info, sent_k
 
 
