@@ -136,6 +136,16 @@ def heartbeat(mav, phase: VehiclePhase):
                                 phase.custom_mode, phase.system_status)
 
 
+def autopilot_version(mav, system: int):
+    """AUTOPILOT_VERSION of a simulated vehicle: MAVLink 2, float parameters, the set-point
+    messages it takes, a uid per vehicle (its system id)."""
+    caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
+    return mav.autopilot_version_encode(caps, 0, 0, 0, 0, bytes(8), bytes(8), bytes(8), 0, 0,
+                                        0x534C0000 + system)
+
+
 def _ms(t_s: float) -> int:
     return int(round(t_s * 1e3)) & 0xFFFFFFFF
 

@@ -171,6 +171,8 @@ class GroundStation:
             contract_port=onboard_port)
         self.onboard: dict[int, tuple[str, int]] = self.addresses.address
         self._last_addr: tuple[str, int] | None = None  # the sender of the message in hand
+        self.physics_addr: tuple[str, int] | None = None  # from its heartbeats
+        self.routed = 0  # peers' messages routed on to the fleet (MAVLink routing)
         self.vehicles: set[int] = set()
         self.started: set[int] = set()
         self.ready: set[int] = set()  # onboards whose pre-flight is done
@@ -248,6 +250,48 @@ class GroundStation:
         if not self._record(ev):
             self._control(ev)
 
+    def _vehicle_system(self, system: int) -> bool:
+        """A UAV's (autopilot, onboard) or the payload's system: the physics' and onboards'."""
+        return 1 <= system <= self.m or system == contract.SYS_PAYLOAD
+
+    def _fleet_system(self, system: int) -> bool:
+        return 1 <= system <= self.m or system in (contract.SYS_PAYLOAD, contract.SYS_GCS)
+
+    def _route(self, msg, raw: bytes) -> None:
+        """MAVLink routing for the ground stations on the forward port: a message for a vehicle
+        (i.1) or the payload system (100) goes on to the physics, one for an onboard (i.191) to
+        that onboard, a broadcast (target 0) to both; each as it came (signed by its sender, or
+        unsigned when the fleet is). Their answers come back here and go out to the viewers
+        with the rest of the fleet's traffic. Nothing goes back to where it came from. With
+        signing on only a peer that has the key gets this far (the link drops the rest): the
+        forward is then read-only to everyone else."""
+        target = events.guard_uint(getattr(msg, "target_system", None), 8)
+        component = events.guard_uint(getattr(msg, "target_component", 0), 8) or 0
+        if target is None:
+            return
+        to = []
+        if target in (0, contract.SYS_PAYLOAD) or (1 <= target <= self.m and component in (
+                0, contract.COMP_AUTOPILOT)):
+            to.append(self.physics_addr)
+        if target == 0 or (1 <= target <= self.m and component in (0, contract.COMP_ONBOARD)):
+            to += [self.onboard.get(i) for i in (range(1, self.m + 1) if target == 0
+                                                 else (target,))]
+        if target == contract.SYS_GCS:
+            self._answer_peer(msg)
+        for addr in to:
+            if addr is not None and addr != self._last_addr:
+                self.link.send_raw(raw, addr)
+        self.routed += 1
+
+    def _answer_peer(self, msg) -> None:
+        """A command to the ground station itself: answered (it takes none of a peer's yet)."""
+        command = events.guard_uint(getattr(msg, "command", None), 16)
+        if msg.get_type() not in ("COMMAND_LONG", "COMMAND_INT") or command is None:
+            return
+        ack = self.link.mav.command_ack_encode(command, mavlink.MAV_RESULT_UNSUPPORTED, 0, 0,
+                                               msg.get_srcSystem(), msg.get_srcComponent())
+        self.link.send(ack, self._last_addr)
+
     def _from_onboard(self, ev) -> bool:
         """Whether onboard ``ev.system``'s (or ``ev.uav``'s) message came from where it is:
         its heartbeats may move it (``inbound.OnboardAddresses``), the rest must match."""
@@ -301,6 +345,7 @@ class GroundStation:
                     log(f"onboard {beat.system} restarted: re-sending its window, ARM and "
                         "MISSION_START")
             case events.Heartbeat(system=contract.SYS_PAYLOAD) as beat:
+                self.physics_addr = self._last_addr  # where the vehicles' autopilots are
                 self._process_state(PHYSICS, beat.system_status)
                 self.physics_ready = self.physics_ready or beat.ready
             case events.Heartbeat(component=contract.COMP_AUTOPILOT) as beat:  # UAV i (i.1)
@@ -342,11 +387,16 @@ class GroundStation:
             ev = events.decode(msg, self.m)
             # to the viewers, each datagram as it came (a step's telemetry is one), once one
             # of its messages is the fleet's: a stranger's datagrams go no further
-            if raw is not forwarded and _peer_of(ev) is not None:
+            if raw is not forwarded and (_peer_of(ev) is not None or self._vehicle_system(
+                    msg.get_srcSystem())):  # incl. the vehicles' answers to the peers
                 forwarded = raw
                 for fwd in self.forward:
                     self.link.send_raw(raw, fwd, log=False)
             self._last_addr = addr
+            if (getattr(msg, "target_system", None) is not None
+                    and not self._fleet_system(msg.get_srcSystem())):
+                self._route(msg, raw)  # a ground station's (QGC, MAVSDK) request
+                continue
             self._dispatch(msg, ev)
         # after the socket is read: a GCS that was itself held up (a busy host, a long plan)
         # must not take the datagrams waiting for it as silence

@@ -25,6 +25,7 @@ says MAV_STATE_STANDBY until the clock runs and MAV_STATE_ACTIVE after.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import select
 import sys
@@ -36,7 +37,15 @@ import numpy as np
 from common.failsafe_params import FailsafeParams
 from common.frames import ned_to_body
 from common.geodetic import GeodeticOrigin
-from mavlink_fleet import codec, contract, inbound, transport, vehicle_report
+from mavlink_fleet import (
+    codec,
+    contract,
+    events,
+    inbound,
+    transport,
+    vehicle_params,
+    vehicle_report,
+)
 from mavlink_fleet.contract import mavlink
 from vehicle_sim.battery import Batteries, BatteryParams
 from vehicle_sim.world import World
@@ -73,6 +82,7 @@ class PhysicsNode:
         home = world.uav_views()[0].copy()
         home[:, 2] = 0.0  # started in the air: home is the ground below the start
         self.home_ned_m = home
+        self._make_param_tables()
         self._telemetry_every = _steps_per_sample(telemetry_hz, inner_dt_s, outer_dt_s)
         self.link = link
         self.onboard = onboard_addrs
@@ -186,6 +196,138 @@ class PhysicsNode:
         return vr.VehiclePhase(True, vr.MODE_HOLD, mavlink.MAV_STATE_STANDBY,
                                mavlink.MAV_LANDED_STATE_IN_AIR)
 
+    # -- a ground station's requests to the vehicles (QGroundControl, MAVSDK: routed by the GCS)
+    def _failsafe_param(self, field_name: str):
+        """(getter, setter) of one field of the physics' failsafe parameters."""
+        def get() -> float:
+            return float(getattr(self.failsafe_params, field_name))
+
+        def put(value: float) -> None:  # FailsafeParams validates (ValueError: refused)
+            self.failsafe_params = dataclasses.replace(self.failsafe_params,
+                                                       **{field_name: value})
+
+        return get, put
+
+    def _make_param_tables(self) -> None:
+        """The parameters of the vehicles (i.1: the fleet's failsafe) and of the payload
+        system (100.1: the turbulence), mavlink_fleet.vehicle_params' table."""
+        vp = vehicle_params
+
+        def fs(name: str, field_name: str, lo: float, hi: float) -> vp.Param:
+            get, put = self._failsafe_param(field_name)
+            return vp.Param(name, get, put, lo, hi)
+
+        self._vehicle_params = vp.ParamTable([
+            fs("FS_CMD_TMO", "command_timeout_s", 0.02, 10.0),
+            fs("FS_HOLD_S", "command_hold_s", 0.0, 600.0),
+            fs("FS_LAND_SPD", "land_speed_m_s", 0.05, 3.0),
+            fs("FS_LAND_ALT", "land_altitude_m", 0.0, 300.0)])
+
+        def set_w20(value: float) -> None:
+            self.world.set_atmosphere(self.world.atmosphere.with_turbulence(value))
+
+        self._payload_params = vp.ParamTable([vp.Param(
+            contract.PARAM_TURBULENCE, lambda: float(self.world.atmosphere.config.turbulence
+                                                     .w20_m_s), set_w20, 0.0, 30.0)])
+
+    def _send_param(self, system: int, table, k: int, addr) -> None:
+        link = self.link
+        link.mav.srcSystem, link.mav.srcComponent = system, contract.COMP_AUTOPILOT
+        p = table.params[k]
+        link.send(link.mav.param_value_encode(p.name.encode(), p.get(),
+                                              mavlink.MAV_PARAM_TYPE_REAL32, len(table), k), addr)
+
+    def _serve_lists(self, msg, addr, system: int, table) -> None:
+        """PARAM_REQUEST_LIST: every parameter; MISSION_REQUEST_LIST: an empty mission (the
+        payload's route is the ground station's, way-point by way-point, not a vehicle's)."""
+        if msg.get_type() == "PARAM_REQUEST_LIST":
+            for k in range(len(table)):
+                self._send_param(system, table, k, addr)
+            return
+        link = self.link
+        link.mav.srcSystem, link.mav.srcComponent = system, contract.COMP_AUTOPILOT
+        mission_type = events.guard_uint(getattr(msg, "mission_type", 0), 8) or 0
+        link.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                mission_type, 0), addr)
+
+    def _serve_vehicle(self, msg, addr) -> None:
+        """A ground station's request to vehicle i.1: parameters, its (empty) mission, and
+        COMMAND_LONG, each answered (COMMAND_ACK; MAV_RESULT_UNSUPPORTED for what a simulated
+        vehicle does not do). A change (PARAM_SET, a command that is no read) only from the
+        ground station's link (routed by it) or the contract's controllers."""
+        i = int(msg.target_system)
+        kind = msg.get_type()
+        trusted = addr == self.gcs or inbound.from_world_controller(msg)
+        if kind in ("PARAM_REQUEST_LIST", "MISSION_REQUEST_LIST"):
+            self._serve_lists(msg, addr, i, self._vehicle_params)
+        elif kind == "PARAM_REQUEST_READ":
+            index = events.guard_uint(getattr(msg, "param_index", None), 16)
+            name = vehicle_params.param_name(getattr(msg, "param_id", None))
+            found = self._vehicle_params.find(name, None if index == 0xFFFF else index)
+            if found is not None:
+                self._send_param(i, self._vehicle_params, found[0], addr)
+        elif kind == "PARAM_SET":
+            name = vehicle_params.param_name(getattr(msg, "param_id", None)) or ""
+            value = events.guard_finite(getattr(msg, "param_value", None))
+            done = ("not from the ground station's link" if not trusted else
+                    self._vehicle_params.set(name, math.nan if value is None else value))
+            if isinstance(done, str):
+                self._refuse("PARAM_SET refused", done)
+                found = self._vehicle_params.find(name, None)
+                if found is not None:  # the unchanged value, as autopilots answer a refusal
+                    self._send_param(i, self._vehicle_params, found[0], addr)
+            else:
+                log(f"{name} set to {self._vehicle_params.params[done[0]].get():g} "
+                    f"(every UAV) by {msg.get_srcSystem()}.{msg.get_srcComponent()}")
+                for uav in range(1, self.m + 1):  # one value for the fleet: each says so
+                    self._send_param(uav, self._vehicle_params, done[0], addr)
+        else:  # COMMAND_LONG
+            command = events.guard_uint(getattr(msg, "command", None), 16)
+            if command is None:
+                return
+            if command in READ_COMMANDS or not trusted:
+                result = (self._vehicle_read_command(i - 1, command, msg, addr)
+                          if command in READ_COMMANDS else mavlink.MAV_RESULT_DENIED)
+            else:
+                result = mavlink.MAV_RESULT_UNSUPPORTED
+            link = self.link
+            link.mav.srcSystem, link.mav.srcComponent = i, contract.COMP_AUTOPILOT
+            link.send(link.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
+                                                  msg.get_srcComponent()), addr)
+
+    def _vehicle_read_command(self, i: int, command: int, msg, addr) -> int:
+        """SET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES,
+        GET_HOME_POSITION for UAV i (0-based): the MAV_RESULT."""
+        p1 = events.guard_finite(getattr(msg, "param1", None))
+        p2 = events.guard_finite(getattr(msg, "param2", None))
+        if p1 is None:
+            return mavlink.MAV_RESULT_DENIED
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self.report_rates[i].set_interval(p1, math.nan if p2 is None else p2)
+        wanted = {mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: "AUTOPILOT_VERSION",
+                  mavlink.MAV_CMD_GET_HOME_POSITION: "HOME_POSITION"}.get(command)
+        if wanted is None:  # REQUEST_MESSAGE
+            cls = mavlink.mavlink_map.get(int(p1)) if p1 == int(p1) else None
+            wanted = None if cls is None else cls.msgname
+        link = self.link
+        link.mav.srcSystem, link.mav.srcComponent = i + 1, contract.COMP_AUTOPILOT
+        if wanted == "AUTOPILOT_VERSION":
+            link.send(vehicle_report.autopilot_version(link.mav, i + 1), addr)
+        elif wanted in vehicle_report.DEFAULT_RATES_HZ:
+            link.send(vehicle_report.encode(link.mav, wanted, self._sample(i, self.world.state()),
+                                            self._phase(i, self.world.uav_views()[0][i]),
+                                            self.origin, self.home_ned_m[i]), addr)
+        else:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _sample(self, i: int, s) -> vehicle_report.VehicleSample:
+        b = self.batteries.reading(i)
+        return vehicle_report.VehicleSample(
+            s.time_s, s.uav_position_ned_m[i], s.uav_velocity_ned_m_s[i], s.uav_quat_wxyz[i],
+            s.uav_rate_frd_rad_s[i], b.voltage_v, b.current_a, b.remaining_frac,
+            b.consumed_mah, float(np.mean(self._cmd[i])))
+
     def _report_vehicles(self, s) -> None:
         """At a telemetry instant: each vehicle's battery drawn down over the period, and the
         vehicle reports due by the wall clock queued to the GCS."""
@@ -197,11 +339,7 @@ class PhysicsNode:
             due = self.report_rates[i].due(now)
             if not due:
                 continue
-            b = self.batteries.reading(i)
-            sample = vehicle_report.VehicleSample(
-                s.time_s, s.uav_position_ned_m[i], s.uav_velocity_ned_m_s[i], s.uav_quat_wxyz[i],
-                s.uav_rate_frd_rad_s[i], b.voltage_v, b.current_a, b.remaining_frac,
-                b.consumed_mah, float(np.mean(self._cmd[i])))
+            sample = self._sample(i, s)
             phase = self._phase(i, s.uav_position_ned_m[i])
             link.mav.srcSystem, link.mav.srcComponent = i + 1, contract.COMP_AUTOPILOT
             for name in due:
@@ -229,10 +367,19 @@ class PhysicsNode:
                 if cmd.time_s >= self._cmd_time[i]:
                     self._cmd[i] = cmd.controls
                     self._command_came(i, cmd.time_s)
+            elif kind in VEHICLE_SERVICE and getattr(msg, "target_system", 0) in range(
+                    1, self.m + 1) and getattr(msg, "target_component", 0) in (
+                    0, contract.COMP_AUTOPILOT):
+                self._serve_vehicle(msg, addr)
+            elif kind in ("PARAM_REQUEST_LIST", "MISSION_REQUEST_LIST") and getattr(
+                    msg, "target_system", 0) in (0, contract.SYS_PAYLOAD):
+                self._serve_lists(msg, addr, contract.SYS_PAYLOAD, self._payload_params)
             elif (kind in WORLD_CONTROL
                   and getattr(msg, "target_system", 0) in (0, contract.SYS_PAYLOAD)):
-                # reading W20 is anyone's (a viewer, a test); changing the world is not
-                if kind == "PARAM_REQUEST_READ" or inbound.from_world_controller(msg):
+                # reading W20 is anyone's (a viewer, a test); changing the world is the
+                # ground station's, the web view's, or a peer's the ground station routed
+                if (kind == "PARAM_REQUEST_READ" or inbound.from_world_controller(msg)
+                        or addr == self.gcs):
                     self._world_control(msg, addr)
                 else:
                     self._refuse(f"{kind} not from the ground station or the web view",
@@ -559,6 +706,12 @@ class PhysicsNode:
 
 
 WORLD_CONTROL = ("PARAM_SET", "PARAM_REQUEST_READ", "COMMAND_LONG")
+# what a ground station asks a vehicle's autopilot (i.1): parameters, commands, its mission
+VEHICLE_SERVICE = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "COMMAND_LONG",
+                   "MISSION_REQUEST_LIST")
+# commands to a vehicle that change nothing (rates, one message now, what it is)
+READ_COMMANDS = (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                 mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_GET_HOME_POSITION)
 # throttled lockstep: at most this much wall time of being behind the schedule is caught up by
 # running faster than the speed asked (after a longer stall the schedule moves on instead)
 CATCH_UP_S = 0.1

@@ -1,6 +1,6 @@
 """A real ground-station peer on the forward port (issue 14): MAVSDK (its C++ core, through the
 mavsdk Python package) connected to 14550 + offset during a SITL flight of the short mission
-finds systems 1..M and 100 and no other, and reads each UAV as a vehicle: on the map (lat/lon
+finds systems 1..M, 100 and the ground station's 250 and no other, and reads each UAV as a vehicle: on the map (lat/lon
 through the mission's origin, to < 0.1 m of its NED position), armed, in the air, in a named
 flight mode, with a battery and every health check passed."""
 
@@ -89,7 +89,9 @@ def test_mavsdk_sees_each_uav_as_a_vehicle_on_the_map(tmp_path):
         sdk.destroy()
     assert proc.returncode == 0, stderr[-3000:]
     print(f"MAVSDK systems {systems}; UAV 1: {seen.get(1)}")
-    assert systems == [*range(1, m + 1), contract.SYS_PAYLOAD]  # no stray system
+    # the UAVs, the payload and the ground station (its MAV_TYPE_GCS heartbeat): no stray
+    # system (MAVSDK's own 245 once came back through the forward)
+    assert systems == [*range(1, m + 1), contract.SYS_PAYLOAD, contract.SYS_GCS]
     assert sorted(seen) == list(range(1, m + 1)), f"not every UAV looked flying: {last}"
     for state in seen.values():
         assert 0.0 < state["remaining"] <= 100.0 and 10.0 < state["volts"] < 20.0, state
@@ -117,3 +119,59 @@ def test_mavsdk_sees_each_uav_as_a_vehicle_on_the_map(tmp_path):
     for sid, state in seen.items():
         sent = [g for (s, _), g in glob.items() if s == sid]
         assert min(math.dist((state["lat"], state["lon"]), g[:2]) for g in sent) < 1e-9
+
+
+def test_mavsdk_reads_and_sets_parameters_and_every_command_is_answered(tmp_path):
+    """Signing off (a peer without the key is otherwise read-only): through the ground
+    station's routing MAVSDK lists UAV 1's parameters, sets one (the physics' failsafe hold,
+    every UAV then says the new value), sets a message rate, reads the autopilot version, and a
+    command the simulated vehicles do not take (return to launch) is answered UNSUPPORTED at
+    once, not left to time out."""
+    mavsdk, _, _ = _mavsdk()
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.info import Info
+    from mavsdk.plugins.param import Param
+    from mavsdk.plugins.telemetry import Telemetry
+
+    mission_file = short_mission_file(tmp_path)
+    offset = free_offset()
+    ports = contract.Ports.shifted(offset)
+    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
+        mavsdk.ComponentType.GROUND_STATION))
+    assert sdk.add_any_connection(f"udpin://127.0.0.1:{ports.gcs_forward}") \
+        == mavsdk.ConnectionResult.SUCCESS
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
+                             str(mission_file), "--speed", "1", "--no-web", "--no-signing",
+                             "--json", "--out", str(out), "--port-offset", str(offset)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + DEADLINE_S
+        uav1 = None
+        while uav1 is None:
+            assert time.monotonic() < deadline and proc.poll() is None, "UAV 1 never seen"
+            uav1 = next((s for s in sdk.get_systems() if s.get_system_id() == 1), None)
+            time.sleep(0.2)
+        param = Param(uav1)
+        names = sorted(p.name for p in param.get_all_params().float_params)
+        param.set_param_float("FS_HOLD_S", 7.0)
+        hold = param.get_param_float("FS_HOLD_S")
+        Telemetry(uav1).set_rate_position(2.0)  # raises unless the vehicle accepts
+        version = Info(uav1).get_version()
+        t0 = time.monotonic()
+        with pytest.raises(Exception, match="UNSUPPORTED"):
+            Action(uav1).return_to_launch()
+        answered_s = time.monotonic() - t0
+        stdout, stderr = proc.communicate(timeout=DEADLINE_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sdk.destroy()
+    print(f"UAV 1 parameters {names}; FS_HOLD_S {hold}; {version}; RTL answered in "
+          f"{answered_s:.2f} s")
+    assert proc.returncode == 0, stderr[-3000:]
+    assert names == ["FS_CMD_TMO", "FS_HOLD_S", "FS_LAND_ALT", "FS_LAND_SPD"]
+    assert hold == pytest.approx(7.0)
+    assert answered_s < 5.0  # an answer, not MAVSDK's time-out and retries
+    log = (out / "logs" / "physics.log").read_text()
+    assert "FS_HOLD_S set to 7 (every UAV)" in log
