@@ -38,6 +38,7 @@ import numpy as np
 
 from mavlink_fleet import contract, signing, transport
 from mavlink_fleet.contract import mavlink
+from slungload.soak_run import communicate_while, last_json
 
 HOVER = (np.array([5.0, 5.0, -10.0]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
 SIGNING_LINE = re.compile(r"signing: (\d+) frames signed, (\d+) verified; refused (\d+) "
@@ -220,13 +221,6 @@ def _run_sitl(mission: str, out: Path, offset: int, clock: list[str]) -> subproc
                             text=True)
 
 
-def _metrics(stdout: str) -> dict:
-    try:
-        return json.loads(stdout.strip().splitlines()[-1]) if stdout.strip() else {}
-    except json.JSONDecodeError:
-        return {}
-
-
 def _counted(logs: Path) -> dict[str, tuple[int, int, int]]:
     """Each process's refused frames from its log's signing line: (unsigned, bad, replayed)."""
     out = {}
@@ -253,7 +247,7 @@ def soak_forge(per_kind: int, out_dir: Path, *, mission: str = "paper-obstacles"
     offset = transport.free_port_offset(n_uavs)
     clean = _run_sitl(mission, out_dir / "clean", offset, ["--lockstep"])
     stdout, _ = clean.communicate(timeout=3600)
-    reference = _metrics(stdout)
+    reference = last_json(stdout)
     log(f"soak forge: clean lockstep flight: exit {clean.returncode}, E_mean "
         f"{reference.get('e_mean_m')}, E_max {reference.get('e_max_m')}")
 
@@ -262,20 +256,11 @@ def soak_forge(per_kind: int, out_dir: Path, *, mission: str = "paper-obstacles"
     run_dir = out_dir / "forged"
     kernel_before = udp_receive_buffer_errors()
     proc = _run_sitl(mission, run_dir, offset, ["--speed", repr(speed)])
-    stop, sprayed = threading.Event(), Sprayed()
-    sprayer = threading.Thread(target=_spray, args=(ports, n_uavs, run_dir / "logs", per_kind,
-                                                    window_s, stop, sprayed, log), daemon=True)
-    sprayer.start()
-    try:
-        stdout, _ = proc.communicate(timeout=3600)
-    finally:
-        stop.set()
-        sprayer.join()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    sprayed = Sprayed()
+    stdout, _ = communicate_while(proc, lambda stop: _spray(
+        ports, n_uavs, run_dir / "logs", per_kind, window_s, stop, sprayed, log))
     kernel_after = udp_receive_buffer_errors()
-    metrics = _metrics(stdout)
+    metrics = last_json(stdout)
     counted = _counted(run_dir / "logs")
     role = {ports.physics: "physics", ports.gcs: "gcs",
             **{ports.onboard(i): f"onboard_{i}" for i in range(1, n_uavs + 1)}}

@@ -14,7 +14,6 @@ holds a Python traceback, and the metrics are finite.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import socket
@@ -29,6 +28,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_fleet import contract, transport
+from slungload.soak_run import communicate_while, last_json
 
 CLASSES = sorted(mavlink.mavlink_map.values(), key=lambda c: c.id)
 _SPECIAL_FLOATS = (math.nan, math.inf, -math.inf, 1e30, -1e30, 3.4e38, 0.0, 1.0, -1.0)
@@ -105,9 +105,8 @@ def fuzz_run(run: int, run_dir: Path, mission: str, budget: int, rate_hz: float,
                              str(run_dir), "--port-offset", str(port_offset)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sent = [0]
-    stop = threading.Event()
 
-    def spray() -> None:
+    def spray(stop: threading.Event) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         t0, k = time.monotonic(), 0
         while not stop.is_set() and sent[0] < budget:
@@ -126,20 +125,8 @@ def fuzz_run(run: int, run_dir: Path, mission: str, budget: int, rate_hz: float,
                 stop.wait(ahead)
         sock.close()
 
-    sprayer = threading.Thread(target=spray, daemon=True)
-    sprayer.start()
-    try:
-        stdout, _ = proc.communicate(timeout=3600)
-    finally:
-        stop.set()
-        sprayer.join()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    try:
-        metrics = json.loads(stdout.strip().splitlines()[-1]) if stdout.strip() else {}
-    except json.JSONDecodeError:
-        metrics = {}
+    stdout, _ = communicate_while(proc, spray)
+    metrics = last_json(stdout)
     tracebacks = [p.name for p in sorted((run_dir / "logs").glob("*.log"))
                   if "Traceback (most recent call last)" in p.read_text(errors="replace")]
     e_mean, e_max = metrics.get("e_mean_m"), metrics.get("e_max_m")

@@ -247,11 +247,11 @@ def _fly_short_mission_under(tmp_path, spray, *sitl_flags):
     import json
     import subprocess
     import sys
-    import threading
 
     from sitl_helpers import free_offset, short_mission_file
 
     from slungload.runner import run_mission
+    from slungload.soak_run import communicate_while
 
     mission_file = short_mission_file(tmp_path)
     offset = free_offset()
@@ -260,17 +260,9 @@ def _fly_short_mission_under(tmp_path, spray, *sitl_flags):
                              str(mission_file), "--lockstep", "--no-web", *sitl_flags, "--json",
                              "--out", str(out), "--port-offset", str(offset)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    stop = threading.Event()
-    sprayer = threading.Thread(target=spray, args=(contract.Ports.shifted(offset), out, stop),
-                               daemon=True)
-    sprayer.start()
-    try:
-        stdout, stderr = proc.communicate(timeout=900)
-    finally:
-        stop.set()
-        sprayer.join()
-        if proc.poll() is None:
-            proc.kill()
+    ports = contract.Ports.shifted(offset)
+    stdout, stderr = communicate_while(proc, lambda stop: spray(ports, out, stop),
+                                       timeout_s=900)
     assert proc.returncode == 0, stderr[-3000:]
     sitl = json.loads(stdout)
     ref = run_mission(load_mission(mission_file))

@@ -180,7 +180,7 @@ def test_onboards_fly_through_a_stand_in_autopilot(standin, mode, tmp_path: Path
     """Each onboard flies its UAV through a stand-in ArduPilot or PX4 over a signed link (the
     default key), while forged disarms (unsigned, wrong key) go to every stand-in: they are
     refused and counted, every autopilot stays armed in its velocity mode."""
-    import threading
+    from slungload.soak_run import communicate_while
 
     out = tmp_path / standin
     mission = short_mission_file(tmp_path)  # the whole flight, shorter
@@ -189,17 +189,10 @@ def test_onboards_fly_through_a_stand_in_autopilot(standin, mode, tmp_path: Path
                              "--no-web", "--json", "--out", str(out), "--port-offset",
                              str(offset), "--autopilot-standin", standin],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    stop, sent = threading.Event(), {}
-    forger = threading.Thread(target=lambda: sent.update(_forge_to_standins(
-        contract.Ports.shifted(offset), load_mission(mission).world.n_uavs, stop)), daemon=True)
-    forger.start()
-    try:
-        stdout, stderr = proc.communicate(timeout=900)
-    finally:
-        stop.set()
-        forger.join()
-        if proc.poll() is None:
-            proc.kill()
+    sent = {}
+    n_uavs = load_mission(mission).world.n_uavs
+    stdout, stderr = communicate_while(proc, lambda stop: sent.update(_forge_to_standins(
+        contract.Ports.shifted(offset), n_uavs, stop)), timeout_s=900)
     assert proc.returncode == 0, stderr[-3000:]
     metrics = json.loads(stdout)
     stats = json.loads((out / "physics_stats.json").read_text())

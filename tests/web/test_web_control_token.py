@@ -16,8 +16,16 @@ pytestmark = pytest.mark.slow
 GUST = r"\[physics\] gust .* triggered at t ="
 
 
-def _gust_button(page):
-    return page.get_by_role("button", name="Trigger gust")
+def _open(browser, url: str, web, page_says: str, web_says: str):
+    """A new page at ``url`` once it shows ``page_says`` and the web view logged ``web_says``;
+    (the page, its "Trigger gust" button)."""
+    page = browser.new_page(viewport={"width": 1400, "height": 860})
+    page.goto(url)
+    wait_for_text(page, page_says, PAGE_S)
+    web.wait_stderr(web_says, PAGE_S)
+    button = page.get_by_role("button", name="Trigger gust")
+    button.wait_for(timeout=PAGE_S * 1000)
+    return page, button
 
 
 def test_only_the_token_url_triggers_a_gust(browser, tmp_path):
@@ -38,12 +46,9 @@ def test_only_the_token_url_triggers_a_gust(browser, tmp_path):
         port, token = m.groups()
         query = f"/?websocket=ws://127.0.0.1:{port}/?token={token}"
 
-        visitor = browser.new_page(viewport={"width": 1400, "height": 860})
-        visitor.goto(f"http://127.0.0.1:{port}/")
-        wait_for_text(visitor, "controls: controls only for the URL with the token", PAGE_S)
-        web.wait_stderr("connected without the controls", PAGE_S)
-        button = _gust_button(visitor)
-        button.wait_for(timeout=PAGE_S * 1000)
+        visitor, button = _open(browser, f"http://127.0.0.1:{port}/", web,
+                                "controls: controls only for the URL with the token",
+                                "connected without the controls")
         assert button.is_disabled()
         button.click(force=True)  # a click on the greyed-out button sends nothing
         # A visitor who forges the click in the page (viser's own message for that button,
@@ -53,12 +58,8 @@ def test_only_the_token_url_triggers_a_gust(browser, tmp_path):
             {type: "GuiUpdateMessage", uuid: uuid, updates: {value: true}})""", uuid)
         web.wait_stderr("refused gust from browser", PAGE_S)
 
-        owner = browser.new_page(viewport={"width": 1400, "height": 860})
-        owner.goto(f"http://127.0.0.1:{port}{query}")
-        wait_for_text(owner, "mission state:", PAGE_S)
-        web.wait_stderr("connected with the controls", PAGE_S)
-        owner_button = _gust_button(owner)
-        owner_button.wait_for(timeout=PAGE_S * 1000)
+        owner, owner_button = _open(browser, f"http://127.0.0.1:{port}{query}", web,
+                                    "mission state:", "connected with the controls")
         assert not owner_button.is_disabled()
         owner_button.click()
         wait_for_text(owner, r"physics: gust accepted", PAGE_S)
