@@ -173,6 +173,8 @@ class GroundStation:
         self._last_addr: tuple[str, int] | None = None  # the sender of the message in hand
         self.physics_addr: tuple[str, int] | None = None  # from its heartbeats
         self.routed = 0  # peers' messages routed on to the fleet (MAVLink routing)
+        self.peer_gcs: dict[tuple[int, int], tuple[str, int]] = {}  # ground stations heard
+        self.user_hold = False  # a peer ground station holds the mission
         self.vehicles: set[int] = set()
         self.started: set[int] = set()
         self.ready: set[int] = set()  # onboards whose pre-flight is done
@@ -267,7 +269,7 @@ class GroundStation:
         forward is then read-only to everyone else."""
         target = events.guard_uint(getattr(msg, "target_system", None), 8)
         component = events.guard_uint(getattr(msg, "target_component", 0), 8) or 0
-        if target is None:
+        if target is None or self._fleet_command(msg, target, component):
             return
         to = []
         if target in (0, contract.SYS_PAYLOAD) or (1 <= target <= self.m and component in (
@@ -282,6 +284,58 @@ class GroundStation:
             if addr is not None and addr != self._last_addr:
                 self.link.send_raw(raw, addr)
         self.routed += 1
+
+    def _fleet_command(self, msg, target: int, component: int) -> bool:
+        """A peer's hold or continue, to the ground station or to any UAV's autopilot (a UAV of a
+        slung-load formation cannot hold alone: the fleet does): handled here and answered as
+        the one it was sent to. Hold: the reference stands and every onboard holds where it is
+        (as when an onboard is lost); continue: the mission goes on from where the payload is.
+        Commands (COMMAND_LONG): DO_PAUSE_CONTINUE (0 hold, 1 continue); DO_SET_MODE to PX4's
+        Hold (AUTO/LOITER, MAVSDK's ``hold()``), or to Mission (AUTO/MISSION) or Offboard
+        (continue); MISSION_START (continue). Taken only from a peer that has sent a ground
+        station's HEARTBEAT (MAV_TYPE_GCS, as QGroundControl and MAVSDK do), else DENIED.
+        Returns whether ``msg`` was one (and is answered)."""
+        if msg.get_type() != "COMMAND_LONG" or not (
+                target == contract.SYS_GCS
+                or (1 <= target <= self.m and component in (0, contract.COMP_AUTOPILOT))):
+            return False
+        command = events.guard_uint(getattr(msg, "command", None), 16)
+        p = [events.guard_finite(getattr(msg, f"param{k}", None)) for k in (1, 2, 3)]
+        want = None
+        if command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE and p[0] in (0.0, 1.0):
+            want = "continue" if p[0] == 1.0 else "hold"
+        elif command == mavlink.MAV_CMD_MISSION_START:
+            want = "continue"
+        elif command == mavlink.MAV_CMD_DO_SET_MODE and None not in p:
+            main, sub = int(p[1]), int(p[2])  # PX4's custom main and sub mode
+            if (main, sub) == (4, 3):
+                want = "hold"
+            elif (main, sub) == (4, 4) or main == 6:
+                want = "continue"
+        if want is None:  # another command or mode: the vehicle answers it (UNSUPPORTED)
+            return False
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.peer_gcs.get(peer) != self._last_addr:
+            result = mavlink.MAV_RESULT_DENIED
+        elif not self.flying or self.over:
+            result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        else:
+            result = mavlink.MAV_RESULT_ACCEPTED
+            if want == "hold" and not self.user_hold:
+                self.user_hold = True
+                self._pause(f"hold from the ground station {peer[0]}.{peer[1]}")
+            elif want == "continue" and self.user_hold:
+                self.user_hold = False
+                log(f"continue from the ground station {peer[0]}.{peer[1]}")
+        mav = self.link.mav
+        mav.srcSystem, mav.srcComponent = ((contract.SYS_GCS, contract.COMP_GCS)
+                                           if target == contract.SYS_GCS
+                                           else (target, contract.COMP_AUTOPILOT))
+        try:
+            self.link.send(mav.command_ack_encode(command, result, 0, 0, *peer), self._last_addr)
+        finally:
+            mav.srcSystem, mav.srcComponent = contract.SYS_GCS, contract.COMP_GCS
+        return True
 
     def _answer_peer(self, msg) -> None:
         """A command to the ground station itself: answered (it takes none of a peer's yet)."""
@@ -393,6 +447,10 @@ class GroundStation:
                 for fwd in self.forward:
                     self.link.send_raw(raw, fwd, log=False)
             self._last_addr = addr
+            if not self._fleet_system(msg.get_srcSystem()) and msg.get_type() == "HEARTBEAT":
+                if events.guard_uint(getattr(msg, "type", None), 8) == mavlink.MAV_TYPE_GCS:
+                    self.peer_gcs[(msg.get_srcSystem(), msg.get_srcComponent())] = addr
+                continue
             if (getattr(msg, "target_system", None) is not None
                     and not self._fleet_system(msg.get_srcSystem())):
                 self._route(msg, raw)  # a ground station's (QGC, MAVSDK) request
@@ -508,7 +566,7 @@ class GroundStation:
     def _hold_or_continue(self) -> None:
         if not self.paused:
             return
-        whole = (len(self.started) == self.m and not self.rejoining
+        whole = (len(self.started) == self.m and not self.rejoining and not self.user_hold
                  and not any(self.liveness.is_lost(f"onboard {i}")
                              or self.process_state.get(f"onboard {i}") in ("boot", "standby")
                              for i in range(1, self.m + 1)))

@@ -175,3 +175,61 @@ def test_mavsdk_reads_and_sets_parameters_and_every_command_is_answered(tmp_path
     assert answered_s < 5.0  # an answer, not MAVSDK's time-out and retries
     log = (out / "logs" / "physics.log").read_text()
     assert "FS_HOLD_S set to 7 (every UAV)" in log
+
+
+def test_mavsdk_hold_stops_the_payload_and_the_mission_goes_on(tmp_path):
+    """Signing off: MAVSDK's ``action.hold()`` on UAV 1 holds the fleet (the reference stands,
+    every onboard holds): the payload's speed is under 0.1 m/s from 3 s after the hold until
+    MAVSDK's ``start_mission()`` continues it, and the mission then completes."""
+    import json
+
+    mavsdk, Telemetry, FlightMode = _mavsdk()
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.mission import Mission
+
+    mission_file = short_mission_file(tmp_path)
+    offset = free_offset()
+    ports = contract.Ports.shifted(offset)
+    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
+        mavsdk.ComponentType.GROUND_STATION))
+    assert sdk.add_any_connection(f"udpin://127.0.0.1:{ports.gcs_forward}") \
+        == mavsdk.ConnectionResult.SUCCESS
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
+                             str(mission_file), "--speed", "1", "--no-web", "--no-signing",
+                             "--json", "--out", str(out), "--port-offset", str(offset)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + DEADLINE_S
+        uav1 = tel = None
+        while tel is None or FlightMode(tel.flight_mode()).name != "OFFBOARD":
+            assert time.monotonic() < deadline and proc.poll() is None, "UAV 1 never flew"
+            uav1 = uav1 or next((s for s in sdk.get_systems() if s.get_system_id() == 1), None)
+            tel = tel or (Telemetry(uav1) if uav1 is not None else None)
+            time.sleep(0.2)
+        time.sleep(3.0)  # under way (x1: 3 s of flight)
+        Action(uav1).hold()  # raises unless accepted
+        time.sleep(6.0)
+        Mission(uav1).start_mission()
+        stdout, stderr = proc.communicate(timeout=DEADLINE_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sdk.destroy()
+    assert proc.returncode == 0, stderr[-3000:]
+    metrics = json.loads(stdout)
+    assert metrics["completed"] is True, metrics["failure_reason"]
+    evs = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    paused = next(e["sim_s"] for e in evs if e["event"] == "mission_paused")
+    continued = next(e["sim_s"] for e in evs if e["event"] == "mission_continued")
+    tlog = mavutil.mavlink_connection(str(out / "flight.tlog"))
+    speeds = []
+    while (msg := tlog.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        t = msg.time_boot_ms * 1e-3
+        if msg.get_srcSystem() == contract.SYS_PAYLOAD and paused + 3.0 <= t <= continued:
+            speeds.append(math.hypot(msg.vx, msg.vy))
+    print(f"held at t = {paused:.2f} s, continued at {continued:.2f} s; payload speed from 3 s "
+          f"after: max {max(speeds):.3f} m/s over {len(speeds)} samples; E_max "
+          f"{metrics['e_max_m']:.3f} m")
+    assert continued - paused >= 4.0 and len(speeds) >= 50
+    assert max(speeds) < 0.1
