@@ -248,7 +248,7 @@ class PhysicsNode:
         link.mav.srcSystem, link.mav.srcComponent = system, contract.COMP_AUTOPILOT
         mission_type = events.guard_uint(getattr(msg, "mission_type", 0), 8) or 0
         link.send(link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                mission_type, 0), addr)
+                                                mission_type), addr)
 
     def _serve_vehicle(self, msg, addr) -> None:
         """A ground station's request to vehicle i.1: parameters, its (empty) mission, and

@@ -45,14 +45,22 @@ def _scalar(ftype: str):
 # the receivers' own (a uniform draw would almost never address UAV 1 with a known command)
 HANDLED = [mavlink.MAVLink_odometry_message, mavlink.MAVLink_set_position_target_local_ned_message,
            mavlink.MAVLink_command_long_message, mavlink.MAVLink_hil_actuator_controls_message,
-           mavlink.MAVLink_param_set_message, mavlink.MAVLink_heartbeat_message]
+           mavlink.MAVLink_param_set_message, mavlink.MAVLink_heartbeat_message,
+           # what a ground station asks the vehicles (issue 14)
+           mavlink.MAVLink_param_request_list_message, mavlink.MAVLink_param_request_read_message,
+           mavlink.MAVLink_mission_request_list_message]
 _AIMED = {
     "target_system": st.sampled_from([1, 0, contract.SYS_PAYLOAD, 2]),
     "target_component": st.sampled_from([contract.COMP_ONBOARD, 0, 1]),
     "command": st.sampled_from([mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_MISSION_START,
-                                mavlink.MAV_CMD_DO_PAUSE_CONTINUE, contract.CMD_TRIGGER_GUST]),
+                                mavlink.MAV_CMD_DO_PAUSE_CONTINUE, contract.CMD_TRIGGER_GUST,
+                                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_DO_SET_MODE,
+                                mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                                mavlink.MAV_CMD_GET_HOME_POSITION]),
     "type_mask": st.just(contract.WAYPOINT_TYPE_MASK),
-    "param_id": st.just(contract.PARAM_TURBULENCE.encode()),
+    "param_id": st.sampled_from([contract.PARAM_TURBULENCE.encode(), b"FS_HOLD_S",
+                                 b"FS_LAND_ALT"]),
     "time_usec": st.sampled_from([0, 10_000, 2**63 - 1, 2**64 - 1]),
 }
 
@@ -161,7 +169,7 @@ PHYSICS_STRANGERS = st.tuples(st.integers(0, 255), st.integers(0, 255)).filter(
 @given(data=messages(PHYSICS_STRANGERS))
 def test_the_physics_takes_nothing_from_a_stranger(physics, data):
     before = (physics._cmd.tobytes(), physics._cmd_time.tobytes(), physics.paused,
-              physics.world.atmosphere.config)
+              physics.world.atmosphere.config, physics.failsafe_params)
     link = physics.link
     msgs = _parsed(data)
     link.poll = lambda timeout_s=0.0: [(m, ("127.0.0.1", 9), data) for m in msgs]
@@ -170,4 +178,4 @@ def test_the_physics_takes_nothing_from_a_stranger(physics, data):
     finally:
         del link.poll
     assert (physics._cmd.tobytes(), physics._cmd_time.tobytes(), physics.paused,
-            physics.world.atmosphere.config) == before
+            physics.world.atmosphere.config, physics.failsafe_params) == before
