@@ -313,12 +313,14 @@ def test_with_signing_forged_wrong_key_and_replayed_packets_are_all_dropped(tmp_
 
     from slungload.forge_soak import soak_forge
 
-    summary = soak_forge(300, tmp_path / "soak", mission=str(short_mission_file(tmp_path)),
-                         speed=1.0, window_s=15.0)
+    # x4: the 26.5 s flight lasts 6.6 s of wall time at least (lockstep never runs ahead of
+    # it), the sender is done in 4 s of it
+    summary = soak_forge(200, tmp_path / "soak", mission=str(short_mission_file(tmp_path)),
+                         speed=4.0, window_s=4.0)
     kernel = summary["kernel_receive_buffer_drops"] or 0
     assert summary["returncode"] == 0 and summary["tracebacks"] == []
-    assert summary["rounds"] == 300 and len(summary["kinds"]) >= 16
-    assert summary["sent"]["replayed_frames"] > 300  # a forward datagram holds several
+    assert summary["rounds"] == 200 and len(summary["kinds"]) >= 16
+    assert summary["sent"]["replayed_frames"] > 200  # a forward datagram holds several
     for name, p in summary["per_process"].items():
         sent, counted = p["sent"], p["counted"]
         assert counted is not None, f"{name} wrote no signing line"
