@@ -1,5 +1,6 @@
 """An independent MAVLink ground station (MAVProxy, headless) attached to the GCS port sees the
-whole fleet and the payload, at the positions the run recorded (issue 5, item 3)."""
+whole fleet and the payload, at the positions the run recorded (issue 5, item 3), and each UAV
+on the map (GLOBAL_POSITION_INT through the mission's origin; issue 14)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,8 @@ ANSWER_S = 10.0  # MAVProxy answers a command (asked again after this)
 SET_VEHICLE = re.compile(r"Set vehicle (\d+) ")
 LINE = re.compile(r"LOCAL_POSITION_NED \{time_boot_ms : (\d+), x : ([-\d.e]+), y : ([-\d.e]+), "
                   r"z : ([-\d.e]+)")
+GLOBAL = re.compile(r"GLOBAL_POSITION_INT \{time_boot_ms : (\d+), lat : (-?\d+), lon : (-?\d+), "
+                    r"alt : (-?\d+)")
 
 
 def _short_circle(tmp: Path) -> Path:
@@ -42,7 +45,7 @@ def _short_circle(tmp: Path) -> Path:
     return path
 
 
-def _position_of(lines: list[str], start: int, sysid: int) -> tuple | None:
+def _position_of(lines: list[str], start: int, sysid: int, pattern=LINE) -> tuple | None:
     """The LOCAL_POSITION_NED MAVProxy printed for vehicle ``sysid`` after line ``start``: a
     status line that follows a "Set vehicle <sysid>" line with no other vehicle set between.
     (MAVProxy answers its commands in order, so that status is that vehicle's.)"""
@@ -50,7 +53,7 @@ def _position_of(lines: list[str], start: int, sysid: int) -> tuple | None:
     for ln in lines[start:]:
         if (v := SET_VEHICLE.search(ln)) is not None:
             current = int(v.group(1))
-        elif current == sysid and (m := LINE.search(ln)) is not None:
+        elif current == sysid and (m := pattern.search(ln)) is not None:
             return tuple(float(g) for g in m.groups())
     return None
 
@@ -98,6 +101,22 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
                                                 ANSWER_S, "no answer", poll_s=0.05)
                 except AssertionError:
                     continue  # asked again, after the other vehicles
+        # and each UAV on the map: GLOBAL_POSITION_INT (issue 14)
+        on_map: dict[int, tuple] = {}
+        while len(on_map) < 4:
+            assert time.monotonic() < deadline, "".join(lines)[-2000:]
+            for sysid in (1, 2, 3, 4):
+                if sysid in on_map:
+                    continue
+                start = len(lines)
+                mavproxy.stdin.write(f"vehicle {sysid}\nstatus GLOBAL_POSITION_INT\n")
+                mavproxy.stdin.flush()
+                try:
+                    on_map[sysid] = wait_until(
+                        lambda s=start, i=sysid: _position_of(lines, s, i, GLOBAL), ANSWER_S,
+                        "no answer", poll_s=0.05)
+                except AssertionError:
+                    continue
         fleet.communicate(timeout=FLIGHT_S)
         assert fleet.returncode == 0
     finally:
@@ -120,3 +139,11 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
             rec = (ts["payload_position_ned_m"][k[0]] if sysid == 100
                    else ts["uav_position_ned_m"][k[0], sysid - 1])
             np.testing.assert_allclose([x, y, z], rec, atol=1e-4)
+        # the map positions, back through the mission's origin, are the recorded ones (to the
+        # 1e-7 deg and 1 mm steps of the message)
+        origin = load_mission(str(mission)).origin
+        for sysid, (ms, lat, lon, alt) in on_map.items():
+            k = np.nonzero(t_ms == int(ms))[0]
+            assert k.size == 1, (sysid, ms)
+            ned = origin.to_ned(int(lat) * 1e-7, int(lon) * 1e-7, int(alt) * 1e-3)
+            np.testing.assert_allclose(ned, ts["uav_position_ned_m"][k[0], sysid - 1], atol=0.05)
