@@ -502,28 +502,21 @@ class PhysicsNode:
                                                self._alt_ref, np.zeros(self.m))
 
     # -- the air and the clock, changed while flying (web view, tests) ------------------------
-    def _param_value(self, addr) -> None:
-        link = self.link
-        link.mav.srcSystem, link.mav.srcComponent = contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT
-        w20 = self.world.atmosphere.config.turbulence.w20_m_s
-        link.send(link.mav.param_value_encode(contract.PARAM_TURBULENCE.encode(), w20,
-                                              mavlink.MAV_PARAM_TYPE_REAL32, 1, 0), addr)
-
     def _world_control(self, msg, addr) -> None:
         kind = msg.get_type()
         link = self.link
         if kind in ("PARAM_SET", "PARAM_REQUEST_READ"):
-            name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else ""
+            name = vehicle_params.param_name(getattr(msg, "param_id", None))
             if name != contract.PARAM_TURBULENCE:
                 return
-            if kind == "PARAM_SET":
-                w20 = float(msg.param_value)
-                try:
-                    self.world.set_atmosphere(self.world.atmosphere.with_turbulence(w20))
-                    log(f"turbulence W20 set to {w20:g} m/s at t = {self.world.time_s:.2f} s")
-                except ValueError as exc:
-                    log(f"refused {name} = {w20}: {exc}")
-            self._param_value(addr)
+            if kind == "PARAM_SET":  # the table's range and the atmosphere's own checks
+                value = events.guard_finite(getattr(msg, "param_value", None))
+                done = self._payload_params.set(name, math.nan if value is None else value)
+                if isinstance(done, str):
+                    log(f"refused {done}")
+                else:
+                    log(f"turbulence W20 set to {value:g} m/s at t = {self.world.time_s:.2f} s")
+            self._send_param(contract.SYS_PAYLOAD, self._payload_params, 0, addr)
             return
         # COMMAND_LONG
         result = mavlink.MAV_RESULT_ACCEPTED
