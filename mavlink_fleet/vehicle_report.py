@@ -116,6 +116,11 @@ class ReportRates:
         self._next_s[name] = -math.inf
         return mavlink.MAV_RESULT_ACCEPTED
 
+    @property
+    def next_s(self) -> float:
+        """When the next report is due (-inf: at once)."""
+        return min(self._next_s.values(), default=math.inf)
+
     def due(self, t_s: float) -> list[str]:
         """The messages due at t_s (each then not again before its interval)."""
         out = []

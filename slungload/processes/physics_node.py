@@ -79,6 +79,7 @@ class PhysicsNode:
         self.origin = origin or GeodeticOrigin()
         self.batteries = Batteries(battery or BatteryParams(), world.config.n_uavs)
         self.report_rates = [vehicle_report.ReportRates() for _ in range(world.config.n_uavs)]
+        self._reports_due_s = -math.inf  # the earliest of their next reports (wall clock)
         home = world.uav_views()[0].copy()
         home[:, 2] = 0.0  # started in the air: home is the ground below the start
         self.home_ned_m = home
@@ -303,6 +304,7 @@ class PhysicsNode:
         if p1 is None:
             return mavlink.MAV_RESULT_DENIED
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._reports_due_s = -math.inf  # the new rate's first report at once
             return self.report_rates[i].set_interval(p1, math.nan if p2 is None else p2)
         wanted = {mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: "AUTOPILOT_VERSION",
                   mavlink.MAV_CMD_GET_HOME_POSITION: "HOME_POSITION"}.get(command)
@@ -334,6 +336,8 @@ class PhysicsNode:
         kf = self.world.config.vehicle.thrust_coefficient_n_s2
         self.batteries.draw(kf * s.rotor_speed_rad_s ** 2, self.dt * self._telemetry_every)
         now = time.monotonic()
+        if now < self._reports_due_s:  # most telemetry instants: nothing due, nothing to do
+            return
         link = self.link
         for i in range(self.m):
             due = self.report_rates[i].due(now)
@@ -345,6 +349,7 @@ class PhysicsNode:
             for name in due:
                 link.queue(vehicle_report.encode(link.mav, name, sample, phase, self.origin,
                                                  self.home_ned_m[i]), self.gcs)
+        self._reports_due_s = min(r.next_s for r in self.report_rates)
 
     def _receive(self, timeout_s: float) -> None:
         if self.standin is not None:

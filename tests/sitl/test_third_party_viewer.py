@@ -58,6 +58,27 @@ def _position_of(lines: list[str], start: int, sysid: int, pattern=LINE) -> tupl
     return None
 
 
+def _ask_each(mavproxy, lines: list[str], sysids, message: str, pattern, deadline: float):
+    """``status MESSAGE`` of each vehicle, as MAVProxy holds it: {sysid: the pattern's groups}.
+    One question at a time, each waited for (asked again, after the others, if MAVProxy holds
+    no such message of that vehicle yet)."""
+    got: dict[int, tuple] = {}
+    while len(got) < len(sysids):
+        assert time.monotonic() < deadline, "".join(lines)[-2000:]
+        for sysid in sysids:
+            if sysid in got:
+                continue
+            start = len(lines)
+            mavproxy.stdin.write(f"vehicle {sysid}\nstatus {message}\n")
+            mavproxy.stdin.flush()
+            try:
+                got[sysid] = wait_until(lambda s=start, i=sysid: _position_of(lines, s, i, pattern),
+                                        ANSWER_S, "no answer", poll_s=0.05)
+            except AssertionError:
+                continue
+    return got
+
+
 def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
     mission = _short_circle(tmp_path)
     out = tmp_path / "run"
@@ -85,38 +106,12 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
 
         wait_until(seen_all, SEEN_S, lambda: "MAVProxy did not see every vehicle:\n"
                    + "".join(lines)[-2000:], poll_s=0.2)
-        # ask MAVProxy, vehicle by vehicle, for the position it holds; one question at a time,
-        # each waited for (asked again if MAVProxy holds no position of that vehicle yet)
-        reports: dict[int, tuple] = {}
-        while len(reports) < 5:
-            assert time.monotonic() < deadline, "".join(lines)[-2000:]
-            for sysid in (1, 2, 3, 4, 100):
-                if sysid in reports:
-                    continue
-                start = len(lines)
-                mavproxy.stdin.write(f"vehicle {sysid}\nstatus LOCAL_POSITION_NED\n")
-                mavproxy.stdin.flush()
-                try:
-                    reports[sysid] = wait_until(lambda s=start, i=sysid: _position_of(lines, s, i),
-                                                ANSWER_S, "no answer", poll_s=0.05)
-                except AssertionError:
-                    continue  # asked again, after the other vehicles
-        # and each UAV on the map: GLOBAL_POSITION_INT (issue 14)
-        on_map: dict[int, tuple] = {}
-        while len(on_map) < 4:
-            assert time.monotonic() < deadline, "".join(lines)[-2000:]
-            for sysid in (1, 2, 3, 4):
-                if sysid in on_map:
-                    continue
-                start = len(lines)
-                mavproxy.stdin.write(f"vehicle {sysid}\nstatus GLOBAL_POSITION_INT\n")
-                mavproxy.stdin.flush()
-                try:
-                    on_map[sysid] = wait_until(
-                        lambda s=start, i=sysid: _position_of(lines, s, i, GLOBAL), ANSWER_S,
-                        "no answer", poll_s=0.05)
-                except AssertionError:
-                    continue
+        # ask MAVProxy, vehicle by vehicle, for the position it holds, and each UAV's on the
+        # map (GLOBAL_POSITION_INT, issue 14)
+        reports = _ask_each(mavproxy, lines, (1, 2, 3, 4, 100), "LOCAL_POSITION_NED", LINE,
+                            deadline)
+        on_map = _ask_each(mavproxy, lines, (1, 2, 3, 4), "GLOBAL_POSITION_INT", GLOBAL,
+                           deadline)
         fleet.communicate(timeout=FLIGHT_S)
         assert fleet.returncode == 0
     finally:
