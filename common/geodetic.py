@@ -42,6 +42,15 @@ class GeodeticOrigin:
                                              self.alt_amsl_m)
         return float(lat), float(lon), float(alt)
 
+    def to_geodetic_many(self, ned_m: np.ndarray) -> np.ndarray:
+        """NED metres (N, 3) -> (N, 3) of (lat deg, lon deg, alt m AMSL): one pymap3d call for
+        all (a call costs ~0.1-0.3 ms whatever N: per vehicle and message it was the physics'
+        largest cost at M = 32)."""
+        ned = np.asarray(ned_m, dtype=float).reshape(-1, 3)
+        lat, lon, alt = pymap3d.ned2geodetic(ned[:, 0], ned[:, 1], ned[:, 2], self.lat_deg,
+                                             self.lon_deg, self.alt_amsl_m)
+        return np.column_stack([lat, lon, alt])
+
     def to_ned(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> np.ndarray:
         """(lat deg, lon deg, alt m AMSL) -> NED metres (3,) from the origin."""
         n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, alt_amsl_m, self.lat_deg,

@@ -88,6 +88,9 @@ class VehicleSample:
     battery_remaining_frac: float
     battery_consumed_mah: float
     throttle_frac: float
+    # (lat deg, lon deg, alt m AMSL) of position_ned_m when the caller converted it already
+    # (the physics: every vehicle in one call); None: ``encode`` converts it
+    geodetic: tuple[float, float, float] | None = None
 
 
 class ReportRates:
@@ -161,15 +164,16 @@ def encode(mav, name: str, s: VehicleSample, phase: VehiclePhase, origin: Geodet
     t_ms = _ms(s.time_s)
     p, v = s.position_ned_m, s.velocity_ned_m_s
     if name in ("GLOBAL_POSITION_INT", "GPS_RAW_INT"):
-        lat, lon, alt = origin.to_geodetic(p)
-        home_alt = origin.to_geodetic(home_ned_m)[2]
+        lat, lon, alt = s.geodetic or origin.to_geodetic(p)
         speed = math.hypot(v[0], v[1])
         cog = (math.degrees(math.atan2(v[1], v[0])) % 360.0) if speed > 0.05 else 0.0
         if name == "GLOBAL_POSITION_INT":
             yaw = float(euler_from_quat(s.quat_wxyz)[2])
             return mav.global_position_int_encode(
                 t_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
-                int(round((alt - home_alt) * 1e3)), _cm(v[0]), _cm(v[1]), _cm(v[2]),
+                # above home: home_ned_m's down minus ours (the Earth's curvature, 1.6 mm at
+                # 140 m from the origin, left out)
+                int(round((home_ned_m[2] - p[2]) * 1e3)), _cm(v[0]), _cm(v[1]), _cm(v[2]),
                 int(round(math.degrees(yaw) % 360.0 * 100)) % 36000)
         return mav.gps_raw_int_encode(
             int(round(s.time_s * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)),
@@ -190,7 +194,7 @@ def encode(mav, name: str, s: VehicleSample, phase: VehiclePhase, origin: Geodet
             [_mv(s.battery_voltage_v)] + [65535] * 9, int(round(s.battery_current_a * 100)),
             int(round(s.battery_consumed_mah)), -1, int(round(s.battery_remaining_frac * 100)))
     if name == "VFR_HUD":
-        lat, lon, alt = origin.to_geodetic(p)
+        alt = (s.geodetic or origin.to_geodetic(p))[2]
         yaw = math.degrees(float(euler_from_quat(s.quat_wxyz)[2])) % 360.0
         ground = math.hypot(v[0], v[1])
         return mav.vfr_hud_encode(ground, ground, int(round(yaw)) % 360,

@@ -323,12 +323,12 @@ class PhysicsNode:
             return mavlink.MAV_RESULT_UNSUPPORTED
         return mavlink.MAV_RESULT_ACCEPTED
 
-    def _sample(self, i: int, s) -> vehicle_report.VehicleSample:
+    def _sample(self, i: int, s, geodetic=None) -> vehicle_report.VehicleSample:
         b = self.batteries.reading(i)
         return vehicle_report.VehicleSample(
             s.time_s, s.uav_position_ned_m[i], s.uav_velocity_ned_m_s[i], s.uav_quat_wxyz[i],
             s.uav_rate_frd_rad_s[i], b.voltage_v, b.current_a, b.remaining_frac,
-            b.consumed_mah, float(np.mean(self._cmd[i])))
+            b.consumed_mah, float(np.mean(self._cmd[i])), geodetic)
 
     def _report_vehicles(self, s) -> None:
         """At a telemetry instant: each vehicle's battery drawn down over the period, and the
@@ -339,11 +339,14 @@ class PhysicsNode:
         if now < self._reports_due_s:  # most telemetry instants: nothing due, nothing to do
             return
         link = self.link
+        geo = None  # every vehicle's lat/lon/alt, converted once if any report needs them
         for i in range(self.m):
             due = self.report_rates[i].due(now)
             if not due:
                 continue
-            sample = self._sample(i, s)
+            if geo is None and not GEODETIC_FREE.issuperset(due):
+                geo = self.origin.to_geodetic_many(s.uav_position_ned_m)
+            sample = self._sample(i, s, None if geo is None else tuple(geo[i]))
             phase = self._phase(i, s.uav_position_ned_m[i])
             link.mav.srcSystem, link.mav.srcComponent = i + 1, contract.COMP_AUTOPILOT
             for name in due:
@@ -707,6 +710,9 @@ WORLD_CONTROL = ("PARAM_SET", "PARAM_REQUEST_READ", "COMMAND_LONG")
 # what a ground station asks a vehicle's autopilot (i.1): parameters, commands, its mission
 VEHICLE_SERVICE = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "COMMAND_LONG",
                    "MISSION_REQUEST_LIST")
+# vehicle reports that need no latitude/longitude (the rest share one conversion per pass)
+GEODETIC_FREE = frozenset({"SYS_STATUS", "ATTITUDE", "EXTENDED_SYS_STATE", "GPS_GLOBAL_ORIGIN",
+                           "BATTERY_STATUS", "HOME_POSITION"})
 # commands to a vehicle that change nothing (rates, one message now, what it is)
 READ_COMMANDS = (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE,
                  mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_GET_HOME_POSITION)

@@ -118,3 +118,27 @@ def test_reports_decode_to_the_vehicle_state():
     assert gps.fix_type == 3 and gps.satellites_visible == 12
     bat = roundtrip("BATTERY_STATUS")
     assert bat.voltages[0] == 16100 and bat.current_consumed == 500
+
+
+def test_one_conversion_for_the_fleet_is_each_vehicle_s():
+    """The physics converts every vehicle in one call and hands each its lat/lon/alt: the
+    reports are the ones a conversion per vehicle gives."""
+    origin = GeodeticOrigin()
+    ned = np.array([[0.0, 0.0, 0.0], [100.0, -40.0, -10.0], [-250.0, 60.0, 3.0]])
+    many = origin.to_geodetic_many(ned)
+    for row, got in zip(ned, many, strict=True):
+        assert np.allclose(got, origin.to_geodetic(row), rtol=0, atol=1e-12)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    phase = vr.VehiclePhase(True, vr.MODE_OFFBOARD, mavlink.MAV_STATE_ACTIVE,
+                            mavlink.MAV_LANDED_STATE_IN_AIR)
+    base = dict(time_s=3.0, position_ned_m=ned[1], velocity_ned_m_s=np.array([1.0, 0.5, 0.0]),
+                quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0]), rate_frd_rad_s=np.zeros(3),
+                battery_voltage_v=16.0, battery_current_a=10.0, battery_remaining_frac=0.9,
+                battery_consumed_mah=10.0, throttle_frac=0.5)
+    for name in ("GLOBAL_POSITION_INT", "GPS_RAW_INT", "VFR_HUD"):
+        mav.seq = 0
+        own = vr.encode(mav, name, vr.VehicleSample(**base), phase, origin, np.zeros(3)).pack(mav)
+        mav.seq = 0
+        given = vr.encode(mav, name, vr.VehicleSample(**base, geodetic=tuple(many[1])), phase,
+                          origin, np.zeros(3)).pack(mav)
+        assert own == given, name
