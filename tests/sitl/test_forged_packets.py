@@ -471,3 +471,37 @@ def test_unsigned_a_forged_onboard_heartbeat_moves_no_live_onboard(mission):
         assert gs.refusals.total == 1
     finally:
         link.close()
+
+
+def test_an_autopilot_state_with_nan_or_no_rotation_is_refused(mission):
+    """The onboard's real-autopilot path: LOCAL_POSITION_NED with a NaN velocity, and an
+    ATTITUDE_QUATERNION that is no rotation, never become its state; the finite one does.
+    Real MAVLink bytes from UAV 1's autopilot (1.1), parsed as the autopilot link parses them."""
+    from slungload.processes.autopilot_link import AutopilotLink
+
+    node, link, sink = flying_onboard(mission)
+    ap = mavlink.MAVLink(None, srcSystem=1, srcComponent=contract.COMP_AUTOPILOT)
+    frames = [ap.attitude_quaternion_encode(100, 0.0, 3.0, 0.0, 0.0, 0, 0, 0, [0.0] * 4),
+              ap.local_position_ned_encode(100, 5.0, 5.0, -10.0, math.nan, 0.0, 0.0),
+              ap.local_position_ned_encode(110, 5.0, 5.0, -10.0, 0.5, 0.0, 0.0)]
+    parsed = mavlink.MAVLink(None).parse_buffer(b"".join(f.pack(ap) for f in frames))
+
+    class _Conn:  # the autopilot's bytes, already read from its port
+        def __init__(self, msgs):
+            self.msgs = list(msgs)
+
+        def recv_msg(self):
+            return self.msgs.pop(0) if self.msgs else None
+
+    try:
+        node.autopilot = AutopilotLink(_Conn(parsed), 1, altitude_m=10.0)
+        newest = node._poll_autopilot()
+        assert node.bad_states == 2
+        assert newest is not None and newest.time_s == pytest.approx(0.11)
+        assert np.allclose(newest.velocity_ned_m_s, [0.5, 0.0, 0.0])
+        assert node._ap_quat is None  # the non-rotation was not taken as the attitude
+    finally:
+        node.autopilot = None
+        node.control.close()
+        link.close()
+        sink.close()
