@@ -17,6 +17,11 @@ where our dataclasses are packed into and unpacked from MAVLink.
                  250.190            COMMAND_LONG arm / mission start (onboard i)      at start
                  250.190            forwards every packet it receives (GCS port)     as received
                  250.190            STATUSTEXT "mission: <state>[: reason]" (GCS port) 1 Hz
+                 250.190            COMMAND_LONG DO_SET_MODE, the fleet's mode (physics,
+                                    target 100.1: each flying vehicle reports it)  1 Hz, on change
+                 250.190            COMMAND_ACK with result_param2 = i: vehicle i's answer
+                                    to a peer's fleet command, which the physics sends as i.1
+                                    (so that i.1's stream stays one)             on command
     web          250.191            PARAM_SET "TURB_W20", COMMAND_LONG MAV_CMD_USER_1
                                     (gust) and DO_PAUSE_CONTINUE (physics, system 100) on demand
     physics      100.1              PARAM_VALUE, COMMAND_ACK (asker); NAMED_VALUE_FLOAT
@@ -314,3 +319,41 @@ def parse_mpc_prediction(msg) -> np.ndarray:
 def heartbeat(mav, mav_type: int, autopilot: int, *, base_mode: int = 0, custom_mode: int = 0,
               state: int = mavlink.MAV_STATE_ACTIVE):
     return mav.heartbeat_encode(mav_type, autopilot, base_mode, custom_mode, state)
+
+
+def fleet_mode(mav, custom_mode: int, target_system: int = SYS_PAYLOAD):
+    """The ground station's word to the physics: the fleet's mode now, a PX4 custom mode
+    (``vehicle_report``: Offboard while the mission flies, Hold while it is held, ...), which
+    every vehicle its onboard flies reports in its HEARTBEAT. Not answered: re-sent at 1 Hz."""
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    return mav.command_long_encode(target_system, COMP_AUTOPILOT, mavlink.MAV_CMD_DO_SET_MODE,
+                                   0, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub,
+                                   0, 0, 0, 0)
+
+
+def parse_fleet_mode(msg) -> int | None:
+    """The custom mode of a ``fleet_mode`` COMMAND_LONG, or None if it is not one (main and
+    sub mode whole numbers in 0..255)."""
+    if (msg.get_type() != "COMMAND_LONG" or msg.command != mavlink.MAV_CMD_DO_SET_MODE
+            or msg.target_system != SYS_PAYLOAD):
+        return None
+    main, sub = msg.param2, msg.param3
+    if not all(math.isfinite(x) and x == int(x) and 0 <= x <= 255 for x in (main, sub)):
+        return None
+    return (int(main) << 16) | (int(sub) << 24)
+
+
+def vehicle_answer(mav, command: int, result: int, uav_id: int, peer: tuple[int, int]):
+    """The ground station's answer to a peer's command to vehicle ``uav_id``'s autopilot (a
+    fleet command: hold, continue, return, land), for the physics to send as uav_id.1: that
+    vehicle's one stream of packets stays one (a peer counts its sequence numbers)."""
+    return mav.command_ack_encode(command, result, 0, uav_id, *peer)
+
+
+def parse_vehicle_answer(msg, n_uavs: int) -> tuple[int, int, int, tuple[int, int]] | None:
+    """(command, result, uav_id, peer) of a ``vehicle_answer``, or None if it is none (the
+    vehicle out of 1..n_uavs)."""
+    if msg.get_type() != "COMMAND_ACK" or not 1 <= msg.result_param2 <= n_uavs:
+        return None
+    return msg.command, msg.result, int(msg.result_param2), (msg.target_system,
+                                                              msg.target_component)

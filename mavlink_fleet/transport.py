@@ -57,6 +57,7 @@ class TlogWriter:
         self._f.close()
 
 
+TLOG = "tlog"  # the .tlog's own stream (``Link.log_sent``): a receiver of all sent
 MAX_DATAGRAM_BYTES = 1472  # an Ethernet frame's UDP payload: batches never fragment
 
 
@@ -91,31 +92,48 @@ class Link:
         self.received = 0
         self.bad = 0
 
-    def pack(self, msg, addr: tuple[str, int]) -> bytes:
+    def pack(self, msg, addr: tuple[str, int] | str, *, sign: bool = True) -> bytes:
         """``msg`` (a pymavlink message or an ``Outgoing``) as bytes from the current source
         (``mav.srcSystem``, ``mav.srcComponent``) with that source's next sequence number
-        towards ``addr``: as MAVLink numbers packets per link, each receiver sees its own
-        stream counted 0, 1, 2, ... without gaps (one link may speak for several systems, the
-        physics for every vehicle, to several peers)."""
+        towards ``addr``: as MAVLink numbers packets per link (a channel of the C library has
+        its own counter), each receiver sees its own stream counted 0, 1, 2, ... without gaps
+        (one link may speak for several systems, the physics for every vehicle, to several
+        peers). ``addr`` may also name a stream that is no peer (``TLOG``)."""
         mav = self.mav
         stream = (mav.srcSystem, mav.srcComponent, addr)
         mav.seq = self._seq.get(stream, 0)
         data = msg.pack(mav)
         self._seq[stream] = (mav.seq + 1) & 0xFF
-        if self.signing is not None:
+        if sign and self.signing is not None:
             data = self.signing.sign(data)
         return data
 
-    def send(self, msg, addr: tuple[str, int]) -> bytes:
+    def log_sent(self, msg) -> None:
+        """``msg``, sent (to one peer or several), once in the .tlog on a stream of its own:
+        the log reads as one more receiver of everything this process sends, gap-free per
+        source (``mavloss.py`` counts 0 % for it), and each message is in it once, however many
+        peers it went to. Unsigned, as the frames it logs on receipt (verified, then stripped)."""
+        if self.tlog is not None:
+            self.tlog.write(self.pack(msg, TLOG, sign=False))
+
+    def send(self, msg, addr: tuple[str, int], *, log: bool = True) -> bytes:
+        """``msg`` to ``addr`` on its stream; with ``log`` in the .tlog (``log_sent``)."""
         data = self.pack(msg, addr)
         self.send_raw(data, addr)
+        if log:
+            self.log_sent(msg)
         return data
+
+    def send_all(self, msg, addrs) -> None:
+        """``msg`` to each of ``addrs``, each on its own stream; in the .tlog once."""
+        for addr in addrs:
+            self.send(msg, addr, log=False)
+        self.log_sent(msg)
 
     def queue(self, msg, addr: tuple[str, int]) -> None:
         """Pack ``msg`` now (with the current source ids) and send it at the next ``flush``."""
         data = self.pack(msg, addr)
-        if self.tlog is not None:
-            self.tlog.write(data)
+        self.log_sent(msg)
         buf = self._pending.setdefault(addr, bytearray())
         if len(buf) + len(data) > MAX_DATAGRAM_BYTES:
             self._sendto(bytes(buf), addr)
@@ -138,14 +156,11 @@ class Link:
             return False
         return True
 
-    def send_raw(self, data: bytes, addr: tuple[str, int], *, log: bool = True) -> None:
-        """Send bytes as they are (one datagram); ``log`` writes them to the .tlog, which
-        expects exactly one packet."""
-        if not self._sendto(data, addr):
-            return
-        self.sent += 1
-        if log and self.tlog is not None:
-            self.tlog.write(data)
+    def send_raw(self, data: bytes, addr: tuple[str, int]) -> None:
+        """Send bytes as they are (one datagram), not logged: either this link's own frames
+        (``send`` logs the message) or another's, forwarded (logged when they came in)."""
+        if self._sendto(data, addr):
+            self.sent += 1
 
     def poll(self, timeout_s: float = 0.0) -> list[tuple[object, tuple[str, int], bytes]]:
         out = []

@@ -9,6 +9,9 @@ station names their mode:
     phase                              custom mode            PX4 name        system status
     hovering, waiting for the mission  AUTO (4) / LOITER (3)  Hold            STANDBY
     flown by its onboard's commands    OFFBOARD (6)           Offboard        ACTIVE
+      ... the fleet held (a peer's     AUTO (4) / LOITER (3)  Hold            ACTIVE
+          hold, an onboard lost)
+      ... the fleet returning          AUTO (4) / RTL (5)     Return          ACTIVE
     held by the physics' failsafe      AUTO (4) / LOITER (3)  Hold            CRITICAL
     landed by the physics' failsafe    AUTO (4) / LAND (6)    Land            CRITICAL
 
@@ -37,7 +40,7 @@ from common.geodetic import GeodeticOrigin
 from mavlink_fleet.contract import mavlink
 
 PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 4, 6
-PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_LAND = 3, 6
+PX4_SUB_AUTO_LOITER, PX4_SUB_AUTO_RTL, PX4_SUB_AUTO_LAND = 3, 5, 6
 
 
 def px4_mode(main: int, sub: int = 0) -> int:
@@ -47,6 +50,8 @@ def px4_mode(main: int, sub: int = 0) -> int:
 MODE_HOLD = px4_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)
 MODE_OFFBOARD = px4_mode(PX4_MAIN_OFFBOARD)
 MODE_LAND = px4_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND)
+MODE_RTL = px4_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_RTL)
+FLEET_MODES = (MODE_OFFBOARD, MODE_HOLD, MODE_RTL)  # what the ground station may say the fleet does
 
 DEFAULT_RATES_HZ = {
     "SYS_STATUS": 1.0, "GLOBAL_POSITION_INT": 10.0, "GPS_RAW_INT": 5.0,

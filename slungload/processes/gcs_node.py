@@ -25,7 +25,7 @@ import numpy as np
 from common.mpc_status import MpcStatus
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from groundstation.run_series import OuterRecorder, RunSeries
-from mavlink_fleet import contract, events, inbound, transport
+from mavlink_fleet import contract, events, inbound, transport, vehicle_report
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.liveness import Liveness
 from slungload.event_log import EventLog, names_text
@@ -175,6 +175,7 @@ class GroundStation:
         self.routed = 0  # peers' messages routed on to the fleet (MAVLink routing)
         self.peer_gcs: dict[tuple[int, int], tuple[str, int]] = {}  # ground stations heard
         self.user_hold = False  # a peer ground station holds the mission
+        self._mode_said: int | None = None  # the fleet mode last said to the physics
         self.vehicles: set[int] = set()
         self.started: set[int] = set()
         self.ready: set[int] = set()  # onboards whose pre-flight is done
@@ -328,13 +329,14 @@ class GroundStation:
                 self.user_hold = False
                 log(f"continue from the ground station {peer[0]}.{peer[1]}")
         mav = self.link.mav
-        mav.srcSystem, mav.srcComponent = ((contract.SYS_GCS, contract.COMP_GCS)
-                                           if target == contract.SYS_GCS
-                                           else (target, contract.COMP_AUTOPILOT))
-        try:
+        if target == contract.SYS_GCS:
             self.link.send(mav.command_ack_encode(command, result, 0, 0, *peer), self._last_addr)
-        finally:
-            mav.srcSystem, mav.srcComponent = contract.SYS_GCS, contract.COMP_GCS
+        elif self.physics_addr is not None:
+            # the vehicle answers, through the physics: i.1's packets are one stream (one
+            # sequence counter) on every receiver; the answer comes back to be forwarded
+            self.link.send(contract.vehicle_answer(mav, command, result, target, peer),
+                           self.physics_addr)
+        self._say_fleet_mode()
         return True
 
     def _answer_peer(self, msg) -> None:
@@ -445,7 +447,7 @@ class GroundStation:
                     msg.get_srcSystem())):  # incl. the vehicles' answers to the peers
                 forwarded = raw
                 for fwd in self.forward:
-                    self.link.send_raw(raw, fwd, log=False)
+                    self.link.send_raw(raw, fwd)
             self._last_addr = addr
             if not self._fleet_system(msg.get_srcSystem()) and msg.get_type() == "HEARTBEAT":
                 if events.guard_uint(getattr(msg, "type", None), 8) == mavlink.MAV_TYPE_GCS:
@@ -459,6 +461,7 @@ class GroundStation:
         # after the socket is read: a GCS that was itself held up (a busy host, a long plan)
         # must not take the datagrams waiting for it as silence
         self._supervise()
+        self._say_fleet_mode()
 
     # -- the mission --------------------------------------------------------------------------
     def _send_waypoint(self, wp, uavs=None, *, forward: bool = True) -> None:
@@ -470,12 +473,9 @@ class GroundStation:
                 continue
             msg = contract.waypoint(self.link.mav, self.wp_t0 + wp.time_s, i, wp.uav_ne_m[i - 1],
                                 self.mission.flight.altitude_m)
-            if to_onboard:
-                self._send(msg, i)
-            for addr in self.forward if forward else ():  # viewers see the references too
-                data = (msg.get_msgbuf() if self.link.signing is None  # the bytes sent
-                        else self.link.pack(msg, addr))  # signed anew on the viewer's stream
-                self.link.send_raw(data, addr, log=False)
+            # viewers see the references too, each on its own stream (gap-free where it is read)
+            self.link.send_all(msg, [self.onboard[i]] * to_onboard
+                               + (self.forward if forward else []))
         self._status()
 
     def _flying_uavs(self) -> set[int]:
@@ -497,8 +497,22 @@ class GroundStation:
         self._last_beat = now
         msg = contract.heartbeat(self.link.mav, mavlink.MAV_TYPE_GCS,
                                  mavlink.MAV_AUTOPILOT_INVALID, state=mavlink.MAV_STATE_ACTIVE)
-        for addr in [*self.onboard.values(), *self.forward]:
-            self.link.send(msg, addr)
+        self.link.send_all(msg, [*self.onboard.values(), *self.forward])
+        self._say_fleet_mode(again=True)
+
+    def fleet_mode(self) -> int:
+        """What the fleet does, as a PX4 custom mode (vehicle_report's table): held (a peer's
+        hold, an onboard lost) or flown by the onboards."""
+        return vehicle_report.MODE_HOLD if self.paused else vehicle_report.MODE_OFFBOARD
+
+    def _say_fleet_mode(self, *, again: bool = False) -> None:
+        """The fleet's mode to the physics, which each vehicle reports: on a change, and
+        with ``again`` (each heartbeat) in case one was lost."""
+        mode = self.fleet_mode()
+        if self.physics_addr is None or (mode == self._mode_said and not again):
+            return
+        self._mode_said = mode
+        self.link.send(contract.fleet_mode(self.link.mav, mode), self.physics_addr)
 
     def _refuse(self, why: str) -> None:
         if (line := self.refusals.note(why)) is not None:
@@ -650,8 +664,7 @@ class GroundStation:
         if self.over and self.final_reason:
             text += f": {self.final_reason}"
         msg = self.link.mav.statustext_encode(mavlink.MAV_SEVERITY_INFO, text.encode()[:50])
-        for addr in self.forward:
-            self.link.send(msg, addr)
+        self.link.send_all(msg, self.forward)
 
     def start(self) -> None:
         """Wait until the physics and every onboard say they are ready (compiled, bound, and

@@ -112,6 +112,9 @@ class PhysicsNode:
         self.failsafe_params = failsafe or FailsafeParams()
         self.failsafe_loops = failsafe_loops  # InnerLoopBank of M, or None: no failsafe
         self.in_failsafe = np.zeros(self.m, dtype=bool)
+        # what the fleet does, as the ground station says (contract.fleet_mode): every vehicle
+        # its onboard flies reports it (Offboard, Hold while the mission is held, Return)
+        self.fleet_mode = vehicle_report.MODE_OFFBOARD
         self._fs_alt = np.zeros(self.m)
         self._fs_since = np.zeros(self.m)  # simulation time each UAV's failsafe began
         self._fs_zero = np.zeros((self.m, 2))
@@ -191,8 +194,8 @@ class PhysicsNode:
             return vr.VehiclePhase(not down, vr.MODE_LAND, mavlink.MAV_STATE_CRITICAL,
                                    mavlink.MAV_LANDED_STATE_ON_GROUND if down
                                    else mavlink.MAV_LANDED_STATE_LANDING)
-        if self._cmd_time[i] >= 0:
-            return vr.VehiclePhase(True, vr.MODE_OFFBOARD, mavlink.MAV_STATE_ACTIVE,
+        if self._cmd_time[i] >= 0:  # flown by its onboard, in the fleet's mode (its GCS's word)
+            return vr.VehiclePhase(True, self.fleet_mode, mavlink.MAV_STATE_ACTIVE,
                                    mavlink.MAV_LANDED_STATE_IN_AIR)
         return vr.VehiclePhase(True, vr.MODE_HOLD, mavlink.MAV_STATE_STANDBY,
                                mavlink.MAV_LANDED_STATE_IN_AIR)
@@ -375,6 +378,9 @@ class PhysicsNode:
                 if cmd.time_s >= self._cmd_time[i]:
                     self._cmd[i] = cmd.controls
                     self._command_came(i, cmd.time_s)
+            elif (addr == self.gcs and msg.get_srcSystem() == contract.SYS_GCS
+                  and msg.get_srcComponent() == contract.COMP_GCS and self._gcs_word(msg)):
+                pass
             elif kind in VEHICLE_SERVICE and getattr(msg, "target_system", 0) in range(
                     1, self.m + 1) and getattr(msg, "target_component", 0) in (
                     0, contract.COMP_AUTOPILOT):
@@ -392,6 +398,25 @@ class PhysicsNode:
                 else:
                     self._refuse(f"{kind} not from the ground station or the web view",
                                  f"from {msg.get_srcSystem()}.{msg.get_srcComponent()}")
+
+    def _gcs_word(self, msg) -> bool:
+        """The ground station's own word (from its address and ids; a peer's messages it routes
+        keep their own source ids): the fleet's mode, or a vehicle's answer to a peer's fleet
+        command, which goes out as that vehicle's (``contract.vehicle_answer``). Returns
+        whether ``msg`` was one."""
+        mode = contract.parse_fleet_mode(msg)
+        if mode is not None:
+            if mode in vehicle_report.FLEET_MODES:
+                self.fleet_mode = mode
+            return True
+        answer = contract.parse_vehicle_answer(msg, self.m)
+        if answer is None:
+            return False
+        command, result, uav, peer = answer
+        link = self.link
+        link.mav.srcSystem, link.mav.srcComponent = uav, contract.COMP_AUTOPILOT
+        link.send(link.mav.command_ack_encode(command, result, 0, 0, *peer), self.gcs)
+        return True
 
     def _refuse(self, why: str, detail: str = "") -> None:
         if (line := self.refusals.note(why, detail)) is not None:

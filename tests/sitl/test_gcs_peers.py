@@ -8,7 +8,8 @@ armed, in the air, in a named flight mode, with a battery and every health check
 Through the ground station's routing it lists UAV 1's parameters, sets one, sets a message rate,
 reads the autopilot version, gets a command the vehicles do not take (return to launch)
 answered UNSUPPORTED at once; ``action.hold()`` holds the fleet (the payload's speed under
-0.1 m/s from 3 s after it until ``start_mission()``), and the mission then completes."""
+0.1 m/s from 3 s after it until ``start_mission()``; every vehicle in Hold meanwhile), and the
+mission then completes. pymavlink's ``mavloss.py`` finds every source gap-free in the tlog."""
 
 from __future__ import annotations
 
@@ -62,6 +63,35 @@ def _flying(state: dict) -> bool:
             and math.isfinite(state["lat"]) and math.isfinite(state["volts"]))
 
 
+def _modes(tel, FlightMode, for_s: float, *, until: str | None = None, proc=None) -> list:
+    """The flight modes MAVSDK reports over ``for_s`` of wall time (or until ``until``), in
+    order, each once per run of it."""
+    seen: list[str] = []
+    end = time.monotonic() + for_s
+    while time.monotonic() < end and (proc is None or proc.poll() is None):
+        mode = FlightMode(tel.flight_mode()).name
+        if not seen or seen[-1] != mode:
+            seen.append(mode)
+        if mode == until:
+            break
+        time.sleep(0.1)
+    return seen
+
+
+def _mavloss(tlog) -> dict[tuple[int, int], tuple[int, int]]:
+    """pymavlink's mavloss.py on a .tlog: (packets, lost) per source (system, component)."""
+    script = os.path.join(os.path.dirname(sys.executable), "mavloss.py")
+    out = subprocess.run([sys.executable, script, str(tlog)], capture_output=True, text=True,
+                         check=True, timeout=300).stdout
+    table = {}
+    for line in out.splitlines():
+        cells = line.split()
+        if len(cells) == 5 and all(c.isdigit() for c in cells[:4]):
+            table[(int(cells[0]), int(cells[1]))] = (int(cells[2]), int(cells[3]))
+    assert table, out
+    return table
+
+
 def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
     mavsdk, Telemetry, FlightMode, Param, Info, Action, Mission = _mavsdk()
     mission_file = short_mission_file(tmp_path)
@@ -113,8 +143,9 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
             assert time.monotonic() < deadline and proc.poll() is None, "UAV 1 never sped up"
             time.sleep(0.1)  # under way: the hold has something to stop
         Action(uav1).hold()  # raises unless accepted
-        time.sleep(HOLD_S)
+        held_modes = _modes(tel1, FlightMode, HOLD_S)  # each vehicle reports the fleet's mode
         Mission(uav1).start_mission()
+        resumed_modes = _modes(tel1, FlightMode, 30.0, until="OFFBOARD", proc=proc)
         stdout, stderr = proc.communicate(timeout=DEADLINE_S)
     finally:
         if proc.poll() is None:
@@ -134,6 +165,18 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
     assert rtl_answered_s < 5.0  # an answer, not MAVSDK's time-out and retries
     assert "FS_HOLD_S set to 7 (every UAV)" in (out / "logs" / "physics.log").read_text()
     assert metrics["completed"] is True, metrics["failure_reason"]
+    # the fleet's mode on every vehicle: Hold from the hold to the continue, Offboard again
+    print(f"UAV 1's modes: held {held_modes}, continued {resumed_modes}")
+    assert held_modes[-1] == "HOLD" and held_modes[0] in ("OFFBOARD", "HOLD")
+    assert resumed_modes[-1] == "OFFBOARD"
+
+    # every source's stream gap-free in the tlog (what it received, and its own on a stream
+    # of its own): the ground station, each vehicle and onboard, the payload, MAVSDK
+    loss = _mavloss(out / "flight.tlog")
+    print(f"mavloss.py: {loss}")
+    assert {(i, c) for i in range(1, m + 1) for c in (1, 191)} | {
+        (contract.SYS_PAYLOAD, 1), (contract.SYS_GCS, contract.COMP_GCS)} <= set(loss)
+    assert all(lost == 0 for _, lost in loss.values()), loss
 
     # on the map: every GLOBAL_POSITION_INT the UAVs sent, back through the origin, is their
     # LOCAL_POSITION_NED of the same instant to < 0.1 m; MAVSDK's positions are among them.

@@ -110,7 +110,7 @@ def test_the_gcs_sees_telemetry_at_the_telemetry_rate_and_at_every_outer_instant
         # a fence from the same socket after the step's datagrams: what came before it is the
         # step's (whether or not the kernel had delivered them when the send returned)
         fence = f"fence {k}".encode()
-        link.send_raw(fence, gcs.getsockname(), log=False)
+        link.send_raw(fence, gcs.getsockname())
         while (data := gcs.recv(65536)) != fence:
             for m in rx.parse_buffer(data) or []:
                 if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 100:
