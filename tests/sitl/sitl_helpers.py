@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 from waiting import wait_until
@@ -104,3 +105,17 @@ def flying_onboard(mission):
     for k in range(41):
         node.buffer.put(k * mission.mpc.dt_s, np.array([5.0 + 0.2 * k, 5.0]))
     return node, link, sink
+
+
+def mavloss(tlog) -> dict[tuple[int, int], tuple[int, int]]:
+    """pymavlink's mavloss.py on a .tlog: (packets, lost) per source (system, component)."""
+    script = os.path.join(os.path.dirname(sys.executable), "mavloss.py")
+    out = subprocess.run([sys.executable, script, str(tlog)], capture_output=True, text=True,
+                         check=True, timeout=300).stdout
+    table = {}
+    for line in out.splitlines():
+        cells = line.split()
+        if len(cells) == 5 and all(c.isdigit() for c in cells[:4]):
+            table[(int(cells[0]), int(cells[1]))] = (int(cells[2]), int(cells[3]))
+    assert table, out
+    return table

@@ -24,7 +24,7 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
-from sitl_helpers import free_offset, short_mission_file  # noqa: E402
+from sitl_helpers import free_offset, mavloss, short_mission_file  # noqa: E402
 
 from mavlink_fleet import contract  # noqa: E402
 from slungload.mission import load_mission  # noqa: E402
@@ -76,20 +76,6 @@ def _modes(tel, FlightMode, for_s: float, *, until: str | None = None, proc=None
             break
         time.sleep(0.1)
     return seen
-
-
-def _mavloss(tlog) -> dict[tuple[int, int], tuple[int, int]]:
-    """pymavlink's mavloss.py on a .tlog: (packets, lost) per source (system, component)."""
-    script = os.path.join(os.path.dirname(sys.executable), "mavloss.py")
-    out = subprocess.run([sys.executable, script, str(tlog)], capture_output=True, text=True,
-                         check=True, timeout=300).stdout
-    table = {}
-    for line in out.splitlines():
-        cells = line.split()
-        if len(cells) == 5 and all(c.isdigit() for c in cells[:4]):
-            table[(int(cells[0]), int(cells[1]))] = (int(cells[2]), int(cells[3]))
-    assert table, out
-    return table
 
 
 def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
@@ -172,7 +158,7 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
 
     # every source's stream gap-free in the tlog (what it received, and its own on a stream
     # of its own): the ground station, each vehicle and onboard, the payload, MAVSDK
-    loss = _mavloss(out / "flight.tlog")
+    loss = mavloss(out / "flight.tlog")
     print(f"mavloss.py: {loss}")
     assert {(i, c) for i in range(1, m + 1) for c in (1, 191)} | {
         (contract.SYS_PAYLOAD, 1), (contract.SYS_GCS, contract.COMP_GCS)} <= set(loss)

@@ -1,6 +1,7 @@
 """An independent MAVLink ground station (MAVProxy, headless) attached to the GCS port sees the
 whole fleet and the payload, at the positions the run recorded (issue 5, item 3), and each UAV
-on the map (GLOBAL_POSITION_INT through the mission's origin; issue 14)."""
+on the map (GLOBAL_POSITION_INT through the mission's origin; issue 14), every source's stream
+gap-free in the tlog MAVProxy writes of what it received."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sitl_helpers import free_offset
+from sitl_helpers import free_offset, mavloss
 from waiting import wait_until
 
 from mavlink_fleet import contract
@@ -125,6 +126,14 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
         if fleet.poll() is None:
             fleet.terminate()  # the launcher stops every process it started
             fleet.wait(timeout=120)
+    # what MAVProxy received on the forward, in its own tlog: every fleet source gap-free (the
+    # ground station packs its own messages on each receiver's stream; issue 14)
+    loss = mavloss(tmp_path / "mavproxy.tlog")
+    print(f"mavloss.py on MAVProxy's tlog: {loss}")
+    fleet_sources = {(i, c) for i in (1, 2, 3, 4) for c in (1, 191)} | {
+        (contract.SYS_PAYLOAD, 1), (contract.SYS_GCS, contract.COMP_GCS)}
+    assert fleet_sources <= set(loss), loss
+    assert all(loss[s][1] == 0 for s in fleet_sources), loss
     # the positions MAVProxy reported are the ones the run recorded at those instants
     with np.load(out / "timeseries.npz") as ts:
         t_ms = np.round(ts["time_s"] * 1e3).astype(int)
