@@ -319,12 +319,16 @@ class ReferencePlanner:
         self._stalled = False
         self._escape: _Escape | None = None
 
-    def restart_at(self, index: int, start_ne_m: ArrayLike, *, start_l_m: float) -> None:
+    def restart_at(self, index: int, start_ne_m: ArrayLike, *, start_l_m: float,
+                   goal_ne_m: ArrayLike | None = None) -> None:
         """Go on from a standstill at start_ne_m: way-points index .. index + N - 2 all there
         (as the initial buffer at the start), the next step plans index + N - 1; the history
         before index is kept, after it replaced. After a pause the onboards' MPCs then see the
         reference at rest with its moving off ahead in their window, as at the mission's start,
-        not one already at cruise speed (that lagged 0.8-1.0 m behind)."""
+        not one already at cruise speed (that lagged 0.8-1.0 m behind). ``goal_ne_m``: a new
+        goal from there on (a return to launch: the start), around the same zones."""
+        if goal_ne_m is not None:
+            self._goal_ne = frozen_ne("goal_ne_m", goal_ne_m)
         self._rest_from(index, frozen_ne("start_ne_m", start_ne_m),
                         check_number("planner.start_l_m", start_l_m))
 
@@ -345,6 +349,17 @@ class ReferencePlanner:
     def escaping(self) -> bool:
         """The planner is detouring around a cluster of zones out of a local minimum."""
         return self._escape is not None
+
+    def nearest_plannable_ne(self, point_ne_m: ArrayLike) -> NDArray[np.float64]:
+        """The payload position nearest ``point_ne_m`` whose formation at l_max keeps every UAV
+        in the box Z of (12b): where the reference can arrive (the cost (11) holds l at l_max
+        once the payload is clear of the zones). A mission's start may lie outside it (its
+        formation starts at start_l_m, or on Z's edge), and a planner sent back there would
+        stop short of it."""
+        p, l_max = self.params, self.formation.l_max_m
+        lo = p.region_lo_ne_m - l_max * self._directions.min(axis=0)
+        hi = p.region_hi_ne_m - l_max * self._directions.max(axis=0)
+        return np.clip(frozen_ne("point_ne_m", point_ne_m), lo, np.maximum(lo, hi))
 
     @property
     def at_goal(self) -> bool:

@@ -52,10 +52,14 @@ class PlannerSource:
     def at(self, index: int) -> Waypoint:
         return self._points[min(index, len(self._points) - 1)]
 
-    def restart_at(self, index: int, load_ne_m: np.ndarray, l_m: float) -> None:
+    can_retarget = True  # a new goal mid-flight (a return to launch): planned around the zones
+
+    def restart_at(self, index: int, load_ne_m: np.ndarray, l_m: float,
+                   goal_ne_m: np.ndarray | None = None) -> None:
         """From index on, at rest at load_ne_m for N - 1 way-points, then planned on from
-        there (``ReferencePlanner.restart_at``); the next ``next()`` is index + N - 1."""
-        self.planner.restart_at(index, load_ne_m, start_l_m=l_m)
+        there (``ReferencePlanner.restart_at``), to ``goal_ne_m`` if given; the next
+        ``next()`` is index + N - 1."""
+        self.planner.restart_at(index, load_ne_m, start_l_m=l_m, goal_ne_m=goal_ne_m)
         n = self.planner.params.horizon_n
         self._points = self._points[:index] + [self._wrap(st) for st in
                                                self.planner.waypoints[index:index + n - 1]]
@@ -103,9 +107,15 @@ class TrajectorySource:
     def at(self, index: int) -> Waypoint:
         return self._make(index)
 
-    def restart_at(self, index: int, load_ne_m: np.ndarray, l_m: float) -> None:
+    can_retarget = False  # a given path in time: no other goal
+
+    def restart_at(self, index: int, load_ne_m: np.ndarray, l_m: float,
+                   goal_ne_m: np.ndarray | None = None) -> None:
         """A trajectory is a function of time: it goes on where it is at index (no rest);
-        the next ``next()`` is index + N - 1."""
+        the next ``next()`` is index + N - 1. It has no other goal (``goal_ne_m`` must be
+        None)."""
+        if goal_ne_m is not None:
+            raise ValueError("a trajectory mission has no planner to take a new goal")
         self._next = index + self.horizon_n - 1
 
     @property

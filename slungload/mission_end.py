@@ -20,15 +20,21 @@ class MissionJudge:
     def __init__(self, mission: Mission, source) -> None:
         self.mission = mission
         self.source = source
-        c = mission.completion
         self._monitor = None
-        if mission.planner is not None:
-            self._monitor = ProgressMonitor(source.goal_ne_m, window_s=c.stall_window_s,
-                                            min_progress_m=c.stall_min_progress_m,
-                                            goal_radius_m=mission.planner.goal_radius_m)
         self._done_since: float | None = None
         self.finished = False
         self.stall_reason: str | None = None
+        self.retarget()
+
+    def retarget(self) -> None:
+        """The source's goal changed (a return to launch): progress is judged towards it
+        from now on, and its end is awaited afresh."""
+        c, planner = self.mission.completion, self.mission.planner
+        if planner is not None:
+            self._monitor = ProgressMonitor(self.source.goal_ne_m, window_s=c.stall_window_s,
+                                            min_progress_m=c.stall_min_progress_m,
+                                            goal_radius_m=planner.goal_radius_m)
+        self._done_since = None
 
     def over(self, k: int, t: float, payload_ne_m: np.ndarray) -> bool:
         """True when the mission ends at this outer sample (see the module docstring)."""

@@ -41,6 +41,7 @@ WAYPOINT_REPEATS = 3
 # stands while an onboard waits for a lost way-point, so no instant comes to carry its repeat
 # (it waited 10 s, until the physics dropped the UAV from lockstep, with 20 % loss)
 WAYPOINT_RESEND_S = 0.25
+RETURN_BRAKE_S = 3.0  # simulated s the fleet holds before it returns (a hold settles in 3 s)
 COMMAND_RETRY_S = 0.5  # an unacknowledged command (ARM, MISSION_START, disarm) is re-sent
 DISARM_TIMEOUT_S = 5.0  # the end of the mission: disarm acknowledgements waited for this long
 BEFORE_START_SAMPLES = 2000  # payload samples kept from before the start (~10 s at 200 Hz)
@@ -175,6 +176,10 @@ class GroundStation:
         self.routed = 0  # peers' messages routed on to the fleet (MAVLink routing)
         self.peer_gcs: dict[tuple[int, int], tuple[str, int]] = {}  # ground stations heard
         self.user_hold = False  # a peer ground station holds the mission
+        # a peer's return to launch: the payload's start, its goal from then on
+        self.return_goal_ne_m: np.ndarray | None = None
+        self._retargeted = False  # the reference planned to return_goal_ne_m
+        self._brake_until_s = -math.inf  # the fleet holds until then (simulated s) to return
         self._mode_said: int | None = None  # the fleet mode last said to the physics
         self.vehicles: set[int] = set()
         self.started: set[int] = set()
@@ -307,12 +312,18 @@ class GroundStation:
             want = "continue" if p[0] == 1.0 else "hold"
         elif command == mavlink.MAV_CMD_MISSION_START:
             want = "continue"
+        elif command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            want = "return"
         elif command == mavlink.MAV_CMD_DO_SET_MODE and None not in p:
             main, sub = int(p[1]), int(p[2])  # PX4's custom main and sub mode
             if (main, sub) == (4, 3):
                 want = "hold"
             elif (main, sub) == (4, 4) or main == 6:
                 want = "continue"
+            elif (main, sub) == (4, 5):
+                want = "return"
+        if want == "return" and not self.source.can_retarget:
+            want = None  # a trajectory mission has no planner to fly another route
         if want is None:  # another command or mode: the vehicle answers it (UNSUPPORTED)
             return False
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -328,6 +339,8 @@ class GroundStation:
             elif want == "continue" and self.user_hold:
                 self.user_hold = False
                 log(f"continue from the ground station {peer[0]}.{peer[1]}")
+            elif want == "return" and self.return_goal_ne_m is None:
+                self._return_to_launch(f"{peer[0]}.{peer[1]}")
         mav = self.link.mav
         if target == contract.SYS_GCS:
             self.link.send(mav.command_ack_encode(command, result, 0, 0, *peer), self._last_addr)
@@ -502,8 +515,32 @@ class GroundStation:
 
     def fleet_mode(self) -> int:
         """What the fleet does, as a PX4 custom mode (vehicle_report's table): held (a peer's
-        hold, an onboard lost) or flown by the onboards."""
-        return vehicle_report.MODE_HOLD if self.paused else vehicle_report.MODE_OFFBOARD
+        hold, an onboard lost), returning, or flying the mission."""
+        if self.paused:
+            return vehicle_report.MODE_HOLD
+        return (vehicle_report.MODE_OFFBOARD if self.return_goal_ne_m is None
+                else vehicle_report.MODE_RTL)
+
+    def _return_to_launch(self, by: str) -> None:
+        """A ground station's return to launch: the payload's goal is its start from now on,
+        planned from where it is around the same zones (as after a hold: from rest there);
+        the mission then ends there, not completed ("returned to launch"). First the fleet holds
+        RETURN_BRAKE_S of simulated time, as after a hold (a reference restarted at rest under
+        a payload at cruise speed left it to swing 4 m on), then the same path as a continue
+        (``_hold_or_continue``) restarts the reference with the new goal; a fleet held for a
+        lost onboard goes once whole."""
+        start = self.mission.flight.start_ne_m
+        # as near the start as the formation at l_max can be (a start on the edge of Z)
+        self.return_goal_ne_m = self.source.planner.nearest_plannable_ne(start)
+        self.user_hold = False
+        self.events.write("mission_returning", sim_s=self.sim_time_s, by=by,
+                          goal_ne_m=self.return_goal_ne_m.tolist())
+        log(f"return to launch from the ground station {by} at t = "
+            f"{self.sim_time_s - self.t0:.1f} s: the payload goes back to its start {start} "
+            f"(to {np.round(self.return_goal_ne_m, 2).tolist()}, the nearest point its "
+            "formation at l_max keeps in the region)")
+        self._brake_until_s = self.sim_time_s + RETURN_BRAKE_S
+        self._pause("return to launch: braking first")
 
     def _say_fleet_mode(self, *, again: bool = False) -> None:
         """The fleet's mode to the physics, which each vehicle reports: on a change, and
@@ -581,6 +618,7 @@ class GroundStation:
         if not self.paused:
             return
         whole = (len(self.started) == self.m and not self.rejoining and not self.user_hold
+                 and self.sim_time_s >= self._brake_until_s
                  and not any(self.liveness.is_lost(f"onboard {i}")
                              or self.process_state.get(f"onboard {i}") in ("boot", "standby")
                              for i in range(1, self.m + 1)))
@@ -616,7 +654,12 @@ class GroundStation:
     def _restart_reference(self, k: int, load_ne_m: np.ndarray, l_m: float) -> None:
         """Way-points k .. k + N - 2 at rest at load_ne_m, k + N - 1 planned on from there
         (``restart_at`` of the source), as the stream expects (at instant k, k + N is next)."""
-        self.source.restart_at(k, load_ne_m, l_m)
+        retarget = self.return_goal_ne_m is not None and not self._retargeted
+        self.source.restart_at(k, load_ne_m, l_m,
+                               self.return_goal_ne_m if retarget else None)
+        if retarget:
+            self._retargeted = True
+            self.judge.retarget()
         self._planned = k + self.mission.mpc.horizon - 2
         self._plan_next()
 
@@ -659,7 +702,8 @@ class GroundStation:
         elif self.over:
             state = "landing"
         else:
-            state = "flying" if self.flying else "waiting"
+            state = ("waiting" if not self.flying
+                     else "flying" if self.return_goal_ne_m is None else "returning")
         text = f"mission: {state}"
         if self.over and self.final_reason:
             text += f": {self.final_reason}"
@@ -880,7 +924,9 @@ class GroundStation:
             zones=[Zone(tuple(z.centre_ne_m), z.radius_m) for z in m.zones],
             uav_radius_m=m.world.vehicle.radius_m, goal_ne_m=self.source.goal_ne_m,
             criteria=m.completion, finished=self.judge.finished,
-            stall_reason=self.abort_reason or self.judge.stall_reason,
+            stall_reason=self.abort_reason or self.judge.stall_reason or (
+                "returned to launch (a ground station's command)"
+                if self.return_goal_ne_m is not None else None),
             mpc_soft_steps=self.mpc_soft, mpc_fallback_steps=self.mpc_fallback,
             wall_time_s=time.perf_counter() - self.wall0, interrupted=interrupted)
         return metrics, series

@@ -115,6 +115,35 @@ def test_a_restart_goes_on_from_rest_as_a_fresh_start_from_there_would():
             assert np.linalg.norm(a.load_ne_m - p) == pytest.approx(0.25, abs=TOL)
 
 
+def test_a_return_to_launch_plans_back_to_the_start_around_the_zones():
+    """restart_at(k, P, goal=start) from beyond the zones (a return to launch): the reference
+    goes back to the start, arriving within the goal radius, every UAV's way-point clear of
+    every zone's safety ring (14)-(15), as the planner's way out was."""
+    planner = paper_planner(1e-3)
+    for _ in range(110):  # past zones 1-2 (north 40): the way back passes them again
+        planner.step()
+    here = planner.last_load_ne_m.copy()
+    assert here[0] > 50.0
+    k = planner.waypoints[-1].index + 1
+    home = planner.nearest_plannable_ne(START)  # the start, as near as Z lets it be at l_max
+    lo = planner.params.region_lo_ne_m
+    assert np.all(home >= START) and np.linalg.norm(home - START) < 1.0
+    assert (FORMATION.uav_waypoints_ne(home, FORMATION.l_max_m) >= lo - 1e-9).all()
+    planner.restart_at(k, here, start_l_m=planner.last_l_m, goal_ne_m=home)
+    assert np.array_equal(planner.goal_ne_m, home)
+    for _ in range(300):
+        planner.step()
+        if planner.at_goal:
+            break
+    back = planner.waypoints[k:]
+    assert planner.at_goal
+    assert np.linalg.norm(back[-1].load_ne_m - home) <= planner.params.goal_radius_m
+    for w in back:
+        for zone in PAPER_ZONES:
+            gap = np.linalg.norm(w.uav_ne_m - np.asarray(zone.centre_ne_m), axis=1)
+            assert gap.min() >= zone.radius_m + D_UAV + DELTA - 1e-3, (w.index, zone.name)
+
+
 def test_reference_accelerates_and_brakes_within_the_limit():
     planner = paper_planner(1e-3)
     path, l_m = planner.plan_path(400)

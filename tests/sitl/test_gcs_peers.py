@@ -6,10 +6,12 @@ It finds systems 1..M, 100 and the ground station's 250 and no other, and reads 
 vehicle: on the map (lat/lon through the mission's origin, to < 0.1 m of its NED position),
 armed, in the air, in a named flight mode, with a battery and every health check passed.
 Through the ground station's routing it lists UAV 1's parameters, sets one, sets a message rate,
-reads the autopilot version, gets a command the vehicles do not take (return to launch)
+reads the autopilot version, gets a command the vehicles do not take (change speed)
 answered UNSUPPORTED at once; ``action.hold()`` holds the fleet (the payload's speed under
 0.1 m/s from 3 s after it until ``start_mission()``; every vehicle in Hold meanwhile), and the
-mission then completes. pymavlink's ``mavloss.py`` finds every source gap-free in the tlog."""
+mission then completes. pymavlink's ``mavloss.py`` finds every source gap-free in the tlog.
+A second flight: ``action.return_to_launch()`` mid-way brings the payload back to its start
+around the zones, every vehicle in Return meanwhile."""
 
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -122,8 +125,8 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
         version = Info(uav1).get_version()
         t0 = time.monotonic()
         with pytest.raises(Exception, match="UNSUPPORTED"):
-            Action(uav1).return_to_launch()
-        rtl_answered_s = time.monotonic() - t0
+            Action(uav1).set_current_speed(3.0)  # DO_CHANGE_SPEED: the planner sets the pace
+        refused_in_s = time.monotonic() - t0
 
         while math.hypot(tel1.velocity_ned().north_m_s, tel1.velocity_ned().east_m_s) < 1.0:
             assert time.monotonic() < deadline and proc.poll() is None, "UAV 1 never sped up"
@@ -140,7 +143,7 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
     assert proc.returncode == 0, stderr[-3000:]
     metrics = json.loads(stdout)
     print(f"MAVSDK systems {systems}; UAV 1: {seen[1]}; parameters {names}, FS_HOLD_S "
-          f"{hold_param}; {version}; RTL answered in {rtl_answered_s:.2f} s")
+          f"{hold_param}; {version}; DO_CHANGE_SPEED answered in {refused_in_s:.2f} s")
     # the UAVs, the payload and the ground station (its MAV_TYPE_GCS heartbeat): no stray
     # system (MAVSDK's own 245 once came back through the forward)
     assert systems == [*range(1, m + 1), contract.SYS_PAYLOAD, contract.SYS_GCS]
@@ -148,7 +151,7 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
         assert 0.0 < state["remaining"] <= 100.0 and 10.0 < state["volts"] < 20.0, state
     assert names == ["FS_CMD_TMO", "FS_HOLD_S", "FS_LAND_ALT", "FS_LAND_SPD"]
     assert hold_param == pytest.approx(7.0)
-    assert rtl_answered_s < 5.0  # an answer, not MAVSDK's time-out and retries
+    assert refused_in_s < 5.0  # an answer, not MAVSDK's time-out and retries
     assert "FS_HOLD_S set to 7 (every UAV)" in (out / "logs" / "physics.log").read_text()
     assert metrics["completed"] is True, metrics["failure_reason"]
     # the fleet's mode on every vehicle: Hold from the hold to the continue, Offboard again
@@ -202,3 +205,62 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
     assert before > 0.5  # it was moving when held
     assert continued - paused >= HOLD_S - 2.0 and len(held_speeds) >= 50
     assert max(held_speeds) < 0.1
+
+
+def test_mavsdk_return_to_launch_brings_the_payload_back_to_its_start(tmp_path):
+    mavsdk, Telemetry, FlightMode, _, _, Action, _ = _mavsdk()
+    mission_file = short_mission_file(tmp_path)
+    mission = load_mission(str(mission_file))
+    start = mission.flight.start_ne_m
+    offset = free_offset()
+    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
+        mavsdk.ComponentType.GROUND_STATION))
+    assert sdk.add_any_connection(
+        f"udpin://127.0.0.1:{contract.Ports.shifted(offset).gcs_forward}") \
+        == mavsdk.ConnectionResult.SUCCESS
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
+                             str(mission_file), "--speed", "2", "--no-web", "--no-signing",
+                             "--json", "--out", str(out), "--port-offset", str(offset)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + DEADLINE_S
+        uav1 = tel1 = None
+        while tel1 is None or FlightMode(tel1.flight_mode()).name != "OFFBOARD" or math.hypot(
+                tel1.velocity_ned().north_m_s, tel1.velocity_ned().east_m_s) < 1.5:
+            assert time.monotonic() < deadline and proc.poll() is None, "UAV 1 never flew"
+            if tel1 is None:
+                uav1 = next((s for s in sdk.get_systems() if s.get_system_id() == 1), None)
+                tel1 = None if uav1 is None else Telemetry(uav1)
+            time.sleep(0.2)
+        time.sleep(2.0)  # well on its way (x2: 4 s of flight)
+        Action(uav1).return_to_launch()  # raises unless accepted
+        modes = _modes(tel1, FlightMode, 30.0, until="RETURN_TO_LAUNCH", proc=proc)
+        stdout, stderr = proc.communicate(timeout=DEADLINE_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sdk.destroy()
+    assert proc.returncode == 1, stderr[-3000:]  # not completed: returned
+    metrics = json.loads(stdout)
+    evs = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
+    returning = next(e for e in evs if e["event"] == "mission_returning")
+    with np.load(out / "timeseries.npz") as ts:
+        t, load = ts["time_s"], ts["payload_position_ned_m"][:, :2]
+    at_return = load[np.searchsorted(t, returning["sim_s"] - metrics_t0(evs))]
+    away = float(np.linalg.norm(at_return - start))
+    end = float(np.linalg.norm(load[-1] - start))
+    print(f"RTL at {away:.2f} m from the start; modes {modes}; ended {end:.2f} m from it; "
+          f"{metrics['failure_reason']}; E_max {metrics['e_max_m']:.3f} m; clearance "
+          f"{metrics['min_zone_clearance_m']}")
+    assert modes[-1] == "RETURN_TO_LAUNCH"
+    assert away > 3.0  # it had gone some way
+    assert end < 1.0
+    assert metrics["failure_reason"] == "returned to launch (a ground station's command)"
+    assert metrics["min_zone_clearance_m"] is None or metrics["min_zone_clearance_m"] >= 0.0
+
+
+def metrics_t0(evs: list[dict]) -> float:
+    """The simulation time the mission started (its series' time origin)."""
+    return next(e["time_s"] for e in evs if e["event"] == "first_waypoint")
+
