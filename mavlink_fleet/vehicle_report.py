@@ -149,6 +149,22 @@ def heartbeat(mav, phase: VehiclePhase):
                                 phase.custom_mode, phase.system_status)
 
 
+def gps_global_origin(mav, origin: GeodeticOrigin, t_s: float):
+    """GPS_GLOBAL_ORIGIN: where a local frame's NED (0, 0, 0) is (1e-7 deg: ~1 cm steps)."""
+    return mav.gps_global_origin_encode(int(round(origin.lat_deg * 1e7)),
+                                        int(round(origin.lon_deg * 1e7)),
+                                        int(round(origin.alt_amsl_m * 1e3)),
+                                        int(round(t_s * 1e6)))
+
+
+def parse_gps_global_origin(msg) -> GeodeticOrigin | None:
+    """The origin a GPS_GLOBAL_ORIGIN gives, or None where it is out of range (a bad peer's)."""
+    try:
+        return GeodeticOrigin(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+    except (ValueError, TypeError):
+        return None
+
+
 def autopilot_version(mav, system: int):
     """AUTOPILOT_VERSION of a simulated vehicle: MAVLink 2, float parameters, the set-point
     messages it takes, a uid per vehicle (its system id)."""
@@ -214,10 +230,7 @@ def encode(mav, name: str, s: VehicleSample, phase: VehiclePhase, origin: Geodet
                                         [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                                         int(round(s.time_s * 1e6)))
     if name == "GPS_GLOBAL_ORIGIN":
-        return mav.gps_global_origin_encode(int(round(origin.lat_deg * 1e7)),
-                                            int(round(origin.lon_deg * 1e7)),
-                                            int(round(origin.alt_amsl_m * 1e3)),
-                                            int(round(s.time_s * 1e6)))
+        return gps_global_origin(mav, origin, s.time_s)
     raise ValueError(f"vehicle_report: no report {name!r}")
 
 

@@ -108,6 +108,12 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     from slungload.sitl import SitlError, run_sitl
 
     mission = load_mission(args.mission)
+    if args.standin_ekf_origins is not None:
+        from slungload.processes.autopilot_standin import parse_ekf_offsets
+
+        if not args.autopilot_standin:
+            raise ValueError("--standin-ekf-origins needs --autopilot-standin")
+        parse_ekf_offsets(args.standin_ekf_origins, mission.world.n_uavs)  # refused here
     out = Path(args.out) if args.out else Path("runs") / f"{mission.name}-sitl-{time.strftime('%Y%m%d-%H%M%S')}"
     speed = math.inf if args.lockstep else args.speed
     if args.free_running and math.isinf(speed):
@@ -116,6 +122,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     try:
         metrics = run_sitl(mission, out, speed=speed, free_running=args.free_running,
                            standin=args.autopilot_standin,
+                           standin_ekf_origins=args.standin_ekf_origins,
                            web_port=None if args.no_web else args.port,
                            port_offset=args.port_offset, launched_unix_s=launched,
                            link_shaping=shaping, signing_key=_sitl_signing_key(args),
@@ -210,6 +217,8 @@ def _cmd_missions(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from slungload.processes.autopilot_standin import STANDIN_FLAVOURS
+
     parser = argparse.ArgumentParser(
         prog="slungload",
         description="SITL ground station for a multicopter swarm carrying a slung payload.",
@@ -247,7 +256,12 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--no-web", action="store_true", help="do not start the web view")
     st.add_argument("--port", type=int, default=8080, help="web view port")
     st.add_argument("--out", help="run folder (default runs/NAME-sitl-TIME)")
-    st.add_argument("--autopilot-standin", choices=["ardupilot", "px4"])
+    st.add_argument("--autopilot-standin", choices=STANDIN_FLAVOURS,
+                    help="fly each UAV through a stand-in autopilot (mixed: odd UAVs "
+                         "ArduPilot, even PX4)")
+    st.add_argument("--standin-ekf-origins", metavar="N,E,D;...",
+                    help="each stand-in's EKF origin, metres from the mission's origin (one "
+                         "for all, or one per UAV): their local frames differ by these")
     st.add_argument("--port-offset", type=int, default=0, help="shift every MAVLink port")
     st.add_argument("--json", action="store_true", help="one JSON object on stdout")
     from slungload.processes.commands import add_link_shaping_arguments

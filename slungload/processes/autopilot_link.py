@@ -14,6 +14,15 @@ Pre-flight, as each autopilot expects (the dialect comes from its HEARTBEAT.auto
   DO_SET_MODE OFFBOARD (custom main mode 6) -> arm; PX4 leaves OFFBOARD if the stream stops for
   0.5 s, so the stream never stops.
 A command without its COMMAND_ACK is sent again every ``retry_s``.
+
+One frame for the fleet: each autopilot's LOCAL_POSITION_NED is relative to its own EKF
+origin (where it had its first GPS fix; real vehicles' origins differ, altitude datum
+included). Before anything else the link asks for GPS_GLOBAL_ORIGIN (REQUEST_MESSAGE, every
+``ORIGIN_RETRY_S``; PX4 also streams it) and waits, saying so, until it has it; then every
+state is moved into the mission's frame: p_mission = p_local + offset, the offset being the EKF
+origin's position in the mission's NED (``GeodeticOrigin.offset_to``, pymap3d). Velocities
+and the velocity setpoints sent need no conversion: the two tangent planes are parallel to
+within (distance between the origins) / (Earth radius), 5e-6 rad for 30 m.
 """
 
 from __future__ import annotations
@@ -22,19 +31,23 @@ import time
 
 import numpy as np
 
-from mavlink_fleet import contract
+from common.geodetic import GeodeticOrigin
+from mavlink_fleet import contract, vehicle_report
 from mavlink_fleet.contract import mavlink
 
 ARDUPILOT_GUIDED = 4
 PX4_OFFBOARD_MAIN = 6
 PX4_PRESTREAM_S = 1.2  # > 1 s
+ORIGIN_RETRY_S = 1.0  # GPS_GLOBAL_ORIGIN asked again (autopilot's clock) until it comes
+ORIGIN_SAY_S = 10.0  # "waiting for the EKF origin" said again
 
 
 class AutopilotLink:
     """Pre-flight state machine and setpoint streaming for one autopilot (system_id)."""
 
     def __init__(self, conn, system_id: int, *, altitude_m: float, stream_hz: float = 50.0,
-                 retry_s: float = 0.5) -> None:
+                 retry_s: float = 0.5, mission_origin: GeodeticOrigin | None = None,
+                 log=lambda text: None) -> None:
         self.conn = conn  # a pymavlink mavfile (conn.mav.send, conn.recv_msg)
         self.system_id = system_id
         self.altitude_m = altitude_m
@@ -49,6 +62,12 @@ class AutopilotLink:
         self._stream_from: float | None = None
         self._last_beat = -1e9
         self.acks: list[tuple[int, int]] = []
+        # the mission's frame (None: the autopilot's own local frame is used as it is)
+        self.mission_origin = mission_origin
+        self.ekf_origin: GeodeticOrigin | None = None
+        self.offset_ned_m = np.zeros(3)  # the EKF origin in the mission frame, m
+        self.log = log
+        self._origin_asked = self._origin_said = -1e9
 
     @property
     def ready(self) -> bool:
@@ -68,10 +87,12 @@ class AutopilotLink:
                 else:
                     return
                 self._request_streams()
-                self.phase = "mode" if self.dialect == "ardupilot" else "prestream"
+                self.phase = self._order()[0]
                 self._start_phase()
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             self.custom_mode = msg.custom_mode
+        elif kind == "GPS_GLOBAL_ORIGIN":
+            self._take_origin(vehicle_report.parse_gps_global_origin(msg))
         elif kind == "COMMAND_ACK" and self._pending and msg.command == self._pending[0]:
             self.acks.append((msg.command, msg.result))
             if msg.result == mavlink.MAV_RESULT_ACCEPTED:
@@ -92,11 +113,32 @@ class AutopilotLink:
         self._pending = (command, full)
         self._sent_at = -1e9
 
-    def _advance(self) -> None:
+    def _order(self) -> list[str]:
         order = {"ardupilot": ["mode", "arm", "takeoff", "ready"],
                  "px4": ["prestream", "mode", "arm", "ready"]}[self.dialect]
+        return (["origin"] if self.mission_origin is not None else []) + order
+
+    def _advance(self) -> None:
+        order = self._order()
         self.phase = order[order.index(self.phase) + 1]
         self._start_phase()
+
+    def _take_origin(self, origin: GeodeticOrigin | None) -> None:
+        """The autopilot's EKF origin: its local frame placed in the mission's."""
+        if origin is None or self.mission_origin is None:
+            return
+        offset = self.mission_origin.offset_to(origin)
+        if self.ekf_origin is None or np.linalg.norm(offset - self.offset_ned_m) > 0.01:
+            self.log(f"autopilot EKF origin {origin.lat_deg:.7f}, {origin.lon_deg:.7f}, "
+                     f"{origin.alt_amsl_m:.3f} m: its local frame is at N, E, D = "
+                     f"{np.round(offset, 3).tolist()} m in the mission's")
+        self.ekf_origin, self.offset_ned_m = origin, offset
+        if self.phase == "origin":
+            self._advance()
+
+    def to_mission(self, local_ned_m: np.ndarray) -> np.ndarray:
+        """A position in the autopilot's local frame -> the mission's (m, (3,))."""
+        return local_ned_m + self.offset_ned_m
 
     def _start_phase(self) -> None:
         base = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
@@ -129,6 +171,17 @@ class AutopilotLink:
         acc = accel_ne_m_s2 if self.ready and accel_ne_m_s2 is not None else np.zeros(2)
         self.conn.mav.send(contract.velocity_setpoint(self.conn.mav, t_s, self.system_id,
                                                   contract.COMP_AUTOPILOT, v, vz, acc))
+        if self.phase == "origin":
+            if t_s - self._origin_asked >= ORIGIN_RETRY_S:
+                self._origin_asked = t_s
+                self.conn.mav.command_long_send(self.system_id, contract.COMP_AUTOPILOT,
+                                                mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+                                                0, 0, 0, 0, 0, 0)
+            if t_s - self._origin_said >= ORIGIN_SAY_S:
+                self._origin_said = t_s
+                self.log("waiting for the autopilot's EKF origin (GPS_GLOBAL_ORIGIN): its "
+                         "local positions cannot be placed in the mission's frame without it")
         if self.phase == "prestream":
             self._stream_from = t_s if self._stream_from is None else self._stream_from
             if t_s - self._stream_from >= PX4_PRESTREAM_S:

@@ -15,6 +15,11 @@ What each one reproduces (the parts the onboard relies on):
   for more than 0.5 s.
 - ArduPilot in GUIDED follows velocity setpoints and stops (zero velocity) if none arrives
   within 3 s (its guided velocity time-out).
+- Its own local frame: LOCAL_POSITION_NED is relative to its EKF origin (``ekf_offset_ned_m``
+  from the mission's origin: real vehicles' origins are wherever each got its first GPS fix,
+  and their altitude datum may differ), north-aligned (an EKF's local frame is NED, not
+  yawed with the vehicle). GPS_GLOBAL_ORIGIN says where that origin is: PX4 streams it
+  (here with its heartbeat, 1 Hz); ArduPilot sends it when asked (REQUEST_MESSAGE 49).
 The vehicles start hovering at the mission altitude (a slung-load formation does not take off
 here): NAV_TAKEOFF to the current altitude is accepted and done at once. Times are the
 simulation clock (time_boot_ms of every message).
@@ -37,6 +42,36 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
     return (main << 16) | (sub << 24)
 
 
+STANDIN_FLAVOURS = ("ardupilot", "px4", "mixed")  # mixed: odd UAVs ArduPilot, even PX4
+
+
+def standin_flavour(choice: str, uav_id: int) -> str:
+    """UAV ``uav_id``'s (1-based) stand-in for a ``--autopilot-standin`` choice."""
+    if choice == "mixed":
+        return "ardupilot" if uav_id % 2 else "px4"
+    return choice
+
+
+def parse_ekf_offsets(text: str, n_uavs: int) -> list[tuple[float, float, float]]:
+    """``--standin-ekf-origins``: "N,E,D;N,E,D;..." metres from the mission's origin, one per
+    UAV (or one for all); ValueError naming what is wrong."""
+    parts = [p for p in text.split(";") if p.strip()]
+    if len(parts) not in (1, n_uavs):
+        raise ValueError(f"--standin-ekf-origins = {text!r}: give 1 or {n_uavs} (one per UAV) "
+                         "N,E,D offsets in metres, separated by ';'")
+    out = []
+    for k, part in enumerate(parts, 1):
+        try:
+            ned = tuple(float(x) for x in part.split(","))
+        except ValueError:
+            ned = ()
+        if len(ned) != 3 or not all(abs(x) <= 10_000.0 for x in ned):
+            raise ValueError(f"--standin-ekf-origins: offset {k} = {part!r} is not N,E,D "
+                             "metres, each finite and within [-10000, 10000]")
+        out.append(ned)
+    return out * n_uavs if len(out) == 1 else out
+
+
 ARDUPILOT_VELOCITY_TIMEOUT_S = 3.0
 PX4_OFFBOARD_PRESTREAM_S = 1.0
 PX4_OFFBOARD_LOSS_S = 0.5
@@ -56,16 +91,21 @@ class StandinState:
 class StandinAutopilot:
     """One UAV's stand-in autopilot: mode logic here; the loops are the physics's."""
 
-    def __init__(self, flavour: str, system_id: int) -> None:
+    def __init__(self, flavour: str, system_id: int,
+                 ekf_offset_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         if flavour not in ("ardupilot", "px4"):
             raise ValueError(f"autopilot stand-in {flavour!r} is not 'ardupilot' or 'px4'")
         self.flavour = flavour
         self.system_id = system_id
+        # its EKF origin in the mission frame (m): its local positions are p - this
+        self.ekf_offset_ned_m = np.asarray(ekf_offset_ned_m, dtype=float).reshape(3)
+        self.streams_origin = flavour == "px4"  # PX4 streams GPS_GLOBAL_ORIGIN; ArduPilot on request
         self.s = StandinState()
         self.s.custom_mode = (ARDUPILOT_LOITER if flavour == "ardupilot"
                               else px4_custom_mode(PX4_MAIN_POSCTL))
         self.mode_changes = 0
         self.setpoints = 0
+        self.origin_asked = False  # a REQUEST_MESSAGE for GPS_GLOBAL_ORIGIN not yet answered
 
     @property
     def autopilot_type(self) -> int:
@@ -130,6 +170,10 @@ class StandinAutopilot:
                 return mavlink.MAV_RESULT_DENIED  # ArduPilot: GUIDED and armed first
             return mavlink.MAV_RESULT_ACCEPTED  # already at altitude: done at once
         if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return mavlink.MAV_RESULT_ACCEPTED
+        if (cmd == mavlink.MAV_CMD_REQUEST_MESSAGE
+                and msg.param1 == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN):
+            self.origin_asked = True  # the caller sends it with the answer
             return mavlink.MAV_RESULT_ACCEPTED
         return mavlink.MAV_RESULT_UNSUPPORTED
 

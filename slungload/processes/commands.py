@@ -17,6 +17,7 @@ from mavlink_fleet import contract, inbound, signing, transport
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.link_shaper import PAIRS, LinkShaper, LinkShaping, PeerRoles
 from slungload import atomic_file
+from slungload.processes.autopilot_standin import STANDIN_FLAVOURS, parse_ekf_offsets
 
 
 def _stop_on_sigterm() -> None:
@@ -223,6 +224,9 @@ def main_physics(args) -> int:
                        speed=speed,
                        max_time_s=mission.physics_time_limit_s,
                        standin=args.autopilot_standin, standin_links=standin_links,
+                       standin_ekf_offsets=(None if args.standin_ekf_origins is None else
+                                            parse_ekf_offsets(args.standin_ekf_origins,
+                                                              mission.world.n_uavs)),
                        standin_loops=loops, altitude_m=mission.flight.altitude_m,
                        telemetry_hz=args.telemetry_hz, outer_dt_s=mission.mpc.dt_s,
                        failsafe=mission.failsafe, failsafe_loops=failsafe_loops,
@@ -302,7 +306,8 @@ def main_onboard(args) -> int:
             from mavlink_fleet.signed_connection import SignedConnection
 
             conn = SignedConnection(conn, ap_signing)
-        autopilot = AutopilotLink(conn, i, altitude_m=mission.flight.altitude_m)
+        autopilot = AutopilotLink(conn, i, altitude_m=mission.flight.altitude_m,
+                                  mission_origin=mission.origin, log=lambda text: log(i, text))
         log(i, f"autopilot link {args.autopilot}"
             + (", signed" if ap_signing is not None else ", unsigned"))
     with transport.BootBeacon(link, gcs, mav_type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -466,8 +471,12 @@ def add_process_commands(sub) -> None:
     p.add_argument("--gcs", help="ground station HOST:PORT")
     p.add_argument("--port-offset", type=int, default=0, help="shift every default port")
     p.add_argument("--stats", help="write step statistics (JSON) here at the end")
-    p.add_argument("--autopilot-standin", choices=["ardupilot", "px4"],
-                   help="fly each UAV by a stand-in autopilot answering like this one")
+    p.add_argument("--autopilot-standin", choices=STANDIN_FLAVOURS,
+                   help="fly each UAV by a stand-in autopilot answering like this one "
+                        "(mixed: odd UAVs ArduPilot, even PX4)")
+    p.add_argument("--standin-ekf-origins", metavar="N,E,D;...",
+                   help="each stand-in's EKF origin, metres from the mission's origin (one for "
+                        "all, or one per UAV); default: the mission's origin")
     p.add_argument("--telemetry-hz", type=float, default=contract.TELEMETRY_HZ,
                    help="vehicle and payload telemetry to the ground station, Hz (must divide "
                         f"the inner rate and the outer step; default {contract.TELEMETRY_HZ:g})")

@@ -238,7 +238,8 @@ class OnboardNode:
             if kind == "LOCAL_POSITION_NED":
                 t = msg.time_boot_ms * 1e-3
                 q = self._ap_quat if self._ap_quat is not None else np.array([1.0, 0, 0, 0])
-                p_ned = np.array([msg.x, msg.y, msg.z], dtype=float)
+                # from the autopilot's local frame (its EKF origin) into the mission's
+                p_ned = self.autopilot.to_mission(np.array([msg.x, msg.y, msg.z], dtype=float))
                 v_ned = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
                 if not (np.isfinite(p_ned).all() and np.isfinite(v_ned).all()):
                     self.bad_states += 1  # an autopilot's NaN never reaches the MPC

@@ -69,6 +69,7 @@ class PhysicsNode:
                  lockstep: bool = True, speed: float = 1.0, resend_s: float = 0.2,
                  max_time_s: float = 1e9, standin: str | None = None,
                  standin_links: list[transport.Link] | None = None, standin_loops=None,
+                 standin_ekf_offsets: list[tuple[float, float, float]] | None = None,
                  altitude_m: float = 10.0, telemetry_hz: float = contract.TELEMETRY_HZ,
                  outer_dt_s: float = 0.5, failsafe: FailsafeParams | None = None,
                  failsafe_loops=None, origin: GeodeticOrigin | None = None,
@@ -122,9 +123,14 @@ class PhysicsNode:
         # stand-in autopilots: their links to the onboards, their state machines, their loops
         self.standin = None
         if standin is not None:
-            from slungload.processes.autopilot_standin import StandinAutopilot
+            from slungload.processes.autopilot_standin import StandinAutopilot, standin_flavour
 
-            self.standin = [StandinAutopilot(standin, i + 1) for i in range(self.m)]
+            offsets = standin_ekf_offsets or [(0.0, 0.0, 0.0)] * self.m
+            self.standin = [StandinAutopilot(standin_flavour(standin, i + 1), i + 1, offsets[i])
+                            for i in range(self.m)]
+            # each one's EKF origin on the map (GPS_GLOBAL_ORIGIN)
+            self._standin_origins = [GeodeticOrigin(*self.origin.to_geodetic(ap.ekf_offset_ned_m))
+                                     for ap in self.standin]
             self.standin_links = standin_links
             self.standin_loops = standin_loops
             self._standin_peer: list[tuple[str, int] | None] = [None] * self.m
@@ -501,6 +507,9 @@ class PhysicsNode:
                     link.send(link.mav.command_ack_encode(msg.command, result, 0, 0,
                                                           msg.get_srcSystem(),
                                                           msg.get_srcComponent()), addr)
+                    if ap.origin_asked:  # REQUEST_MESSAGE GPS_GLOBAL_ORIGIN: the answer
+                        ap.origin_asked = False
+                        link.send(self._standin_origin(link, i, t), addr)
 
     def _publish_standin(self, s) -> None:
         t = s.time_s
@@ -512,15 +521,23 @@ class PhysicsNode:
             if peer is None:
                 continue
             ap = self.standin[i]
-            link.queue(contract.local_position(link.mav, t, s.uav_position_ned_m[i],
-                                           s.uav_velocity_ned_m_s[i]), peer)
+            # in its own local frame: from its EKF origin
+            link.queue(contract.local_position(link.mav, t,
+                                               s.uav_position_ned_m[i] - ap.ekf_offset_ned_m,
+                                               s.uav_velocity_ned_m_s[i]), peer)
             link.queue(contract.attitude_quaternion(link.mav, t, s.uav_quat_wxyz[i],
                                                 s.uav_rate_frd_rad_s[i]), peer)
             if beat:
                 link.queue(contract.heartbeat(link.mav, mavlink.MAV_TYPE_QUADROTOR,
                                           ap.autopilot_type, base_mode=ap.base_mode,
                                           custom_mode=ap.custom_mode_now), peer)
+                if ap.streams_origin:
+                    link.queue(self._standin_origin(link, i, t), peer)
             link.flush()
+
+    def _standin_origin(self, link, i: int, t: float):
+        """Stand-in i's (0-based) GPS_GLOBAL_ORIGIN: its EKF origin on the map."""
+        return vehicle_report.gps_global_origin(link.mav, self._standin_origins[i], t)
 
     def _standin_motors(self) -> None:
         """The stand-ins' own loops: velocity setpoint (or hold) -> motor commands."""

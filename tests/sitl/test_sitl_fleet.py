@@ -175,19 +175,24 @@ def _forge_to_standins(ports: contract.Ports, n_uavs: int, stop) -> dict[str, in
     return sent
 
 
-@pytest.mark.parametrize(("standin", "mode"), [("ardupilot", 4), ("px4", 6 << 16)])
-def test_onboards_fly_through_a_stand_in_autopilot(standin, mode, tmp_path: Path):
-    """Each onboard flies its UAV through a stand-in ArduPilot or PX4 over a signed link (the
-    default key), while forged disarms (unsigned, wrong key) go to every stand-in: they are
-    refused and counted, every autopilot stays armed in its velocity mode."""
+# EKF origins of the stand-ins (N, E, D metres from the mission's origin): 30 m apart, one
+# with its altitude datum 7 m higher, as real vehicles' first GPS fixes would place them
+SPREAD_ORIGINS = "0,0,0;30,0,0;0,30,-7;-21,21,3"
+STANDIN_MODES = {"ardupilot": 4, "px4": 6 << 16}  # GUIDED; OFFBOARD
+
+
+def _standin_flight(tmp_path: Path, name: str, origins: str | None) -> tuple[dict, dict, dict]:
+    """The short mission through stand-in autopilots (odd UAVs ArduPilot, even PX4) over
+    signed links, forged disarms going to every stand-in meanwhile: (metrics, physics
+    stats, forgeries sent)."""
     from slungload.soak_run import communicate_while
 
-    out = tmp_path / standin
+    out = tmp_path / name
     mission = short_mission_file(tmp_path)  # the whole flight, shorter
     offset = free_offset()
-    proc = subprocess.Popen([*CLI, "sitl", "--mission", str(mission), "--lockstep",
-                             "--no-web", "--json", "--out", str(out), "--port-offset",
-                             str(offset), "--autopilot-standin", standin],
+    argv = [*CLI, "sitl", "--mission", str(mission), "--lockstep", "--no-web", "--json",
+            "--out", str(out), "--port-offset", str(offset), "--autopilot-standin", "mixed"]
+    proc = subprocess.Popen(argv + (["--standin-ekf-origins", origins] if origins else []),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sent = {}
     n_uavs = load_mission(mission).world.n_uavs
@@ -196,14 +201,14 @@ def test_onboards_fly_through_a_stand_in_autopilot(standin, mode, tmp_path: Path
     assert proc.returncode == 0, stderr[-3000:]
     metrics = json.loads(stdout)
     stats = json.loads((out / "physics_stats.json").read_text())
-    print(f"{standin} stand-in: E_mean {metrics['e_mean_m']:.3f} m, "
-          f"E_max {metrics['e_max_m']:.3f} m, {stats['standin'][0]['setpoints']} setpoints; "
-          f"forged {sent}; stand-in signing {stats['standin_signing']}")
+    print(f"{name}: E_mean {metrics['e_mean_m']:.3f} m, E_max {metrics['e_max_m']:.3f} m, "
+          f"{stats['standin'][0]['setpoints']} setpoints; forged {sent}; stand-in signing "
+          f"{stats['standin_signing']}")
     assert metrics["completed"] is True, metrics["failure_reason"]
-    for ap in stats["standin"]:
+    for i, ap in enumerate(stats["standin"], 1):
         # the autopilot was put in its velocity mode, armed, and flown by velocity setpoints
-        assert ap["flavour"] == standin and ap["armed"] is True
-        assert ap["custom_mode"] == mode
+        assert ap["flavour"] == ("ardupilot" if i % 2 else "px4") and ap["armed"] is True
+        assert ap["custom_mode"] == STANDIN_MODES[ap["flavour"]]
         assert ap["mode_changes"] >= 1
         # at >= 10 Hz of simulated time over the whole flight
         assert ap["setpoints"] >= 10 * metrics["sim_time_s"]
@@ -214,7 +219,31 @@ def test_onboards_fly_through_a_stand_in_autopilot(standin, mode, tmp_path: Path
     assert signed["unsigned"] >= 1 and signed["bad_signature"] >= 1
     assert signed["unsigned"] <= sent["unsigned"]
     assert signed["bad_signature"] <= sent["wrong key"] and signed["replayed"] == 0
+    logs = {}
     for i in range(1, len(stats["standin"]) + 1):  # and each onboard verified its autopilot
-        log = next(out.glob(f"**/onboard_{i}.log")).read_text()
+        logs[i] = next(out.glob(f"**/onboard_{i}.log")).read_text()
         assert re.search(r"autopilot link signing: [1-9]\d* frames signed, [1-9]\d* verified; "
-                         r"refused 0 unsigned, 0 with a bad signature, 0 replayed", log), log[-2000:]
+                         r"refused 0 unsigned, 0 with a bad signature, 0 replayed",
+                         logs[i]), logs[i][-2000:]
+    return metrics, stats, logs
+
+
+def test_onboards_fly_through_stand_in_autopilots_whose_ekf_origins_differ(tmp_path: Path):
+    """Each onboard flies its UAV through a stand-in ArduPilot or PX4 over a signed link (the
+    default key), while forged disarms (unsigned, wrong key) go to every stand-in: they are
+    refused and counted, every autopilot stays armed in its velocity mode. Then again with the
+    stand-ins' EKF origins 30 m apart (one 7 m higher): each onboard reads its autopilot's
+    GPS_GLOBAL_ORIGIN (PX4 streams it, ArduPilot is asked), flies in the mission's frame, and
+    the formation flies as with one origin (E_max within 0.1 m)."""
+    same, _, _ = _standin_flight(tmp_path, "same-origin", None)
+    spread, _, logs = _standin_flight(tmp_path, "spread-origins", SPREAD_ORIGINS)
+    for i, ned in enumerate(SPREAD_ORIGINS.split(";"), 1):
+        found = re.search(r"its local frame is at N, E, D = \[([-\d.e]+), ([-\d.e]+), "
+                          r"([-\d.e]+)\] m in the mission's", logs[i])
+        assert found is not None, logs[i][-2000:]
+        # the origin on the wire is in 1e-7 deg and mm steps: within 1 cm
+        assert np.allclose([float(g) for g in found.groups()],
+                           [float(x) for x in ned.split(",")], atol=0.01), found.group(0)
+    print(f"E_max: one origin {same['e_max_m']:.4f} m, origins 30 m apart "
+          f"{spread['e_max_m']:.4f} m")
+    assert abs(spread["e_max_m"] - same["e_max_m"]) < 0.1
