@@ -12,6 +12,8 @@ station names their mode:
       ... the fleet held (a peer's     AUTO (4) / LOITER (3)  Hold            ACTIVE
           hold, an onboard lost)
       ... the fleet returning          AUTO (4) / RTL (5)     Return          ACTIVE
+      ... the fleet landing            AUTO (4) / LAND (6)    Land            ACTIVE
+          (on the ground once at the landing altitude)
     held by the physics' failsafe      AUTO (4) / LOITER (3)  Hold            CRITICAL
     landed by the physics' failsafe    AUTO (4) / LAND (6)    Land            CRITICAL
 
@@ -51,7 +53,7 @@ MODE_HOLD = px4_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)
 MODE_OFFBOARD = px4_mode(PX4_MAIN_OFFBOARD)
 MODE_LAND = px4_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND)
 MODE_RTL = px4_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_RTL)
-FLEET_MODES = (MODE_OFFBOARD, MODE_HOLD, MODE_RTL)  # what the ground station may say the fleet does
+FLEET_MODES = (MODE_OFFBOARD, MODE_HOLD, MODE_RTL, MODE_LAND)  # what the ground station may say the fleet does
 
 DEFAULT_RATES_HZ = {
     "SYS_STATUS": 1.0, "GLOBAL_POSITION_INT": 10.0, "GPS_RAW_INT": 5.0,

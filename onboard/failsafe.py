@@ -10,6 +10,8 @@
                                 window is the way-points again)
     MISSION --the GCS pauses the mission (another UAV lost)--> PAUSED (hold, no landing);
     PAUSED --way-points for now--> MISSION; PAUSED --GCS lost--> HOLD
+    MISSION / PAUSED / HOLD --the GCS lands the fleet (NAV_LAND)--> LAND, commanded: no
+                                way-points undo it (the mission is over), only the disarm
 
 Times are the flight's (simulation) time; when the loss is declared is the caller's business
 (``mavlink_fleet.liveness``, on the wall clock).
@@ -40,6 +42,7 @@ class GcsLossFailsafe:
         self.altitude_ref_m = cruise_altitude_m
         self._since_s = 0.0
         self._last_t: float | None = None
+        self.commanded = False  # a landing the ground station ordered (not a failsafe)
 
     def gcs_lost(self, time_s: float, position_ne_m: np.ndarray) -> bool:
         """The GCS was declared lost at flight time time_s, the UAV at position_ne_m: hold
@@ -62,10 +65,22 @@ class GcsLossFailsafe:
         self.hold_ne_m = np.array(position_ne_m, dtype=float).reshape(2)
         return True
 
+    def land(self, position_ne_m: np.ndarray) -> bool:
+        """The ground station lands the fleet: descend where the UAV is (or where it holds
+        already) at land_speed_m_s to land_altitude_m, every UAV holding its slot so that the
+        formation comes down together with the payload. True if this changed the mode."""
+        if self.commanded:
+            return False
+        if self.mode is FlightMode.MISSION or self.hold_ne_m is None:
+            self.hold_ne_m = np.array(position_ne_m, dtype=float).reshape(2)
+        self.mode = FlightMode.LAND
+        self.commanded = True
+        return True
+
     def resume(self) -> bool:
         """The GCS is back and its way-points cover now: fly the mission again, at the cruise
-        altitude. True if this changed the mode."""
-        if self.mode is FlightMode.MISSION:
+        altitude (not after a commanded landing). True if this changed the mode."""
+        if self.mode is FlightMode.MISSION or self.commanded:
             return False
         self.mode = FlightMode.MISSION
         self.hold_ne_m = None

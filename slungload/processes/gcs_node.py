@@ -41,6 +41,8 @@ WAYPOINT_REPEATS = 3
 # stands while an onboard waits for a lost way-point, so no instant comes to carry its repeat
 # (it waited 10 s, until the physics dropped the UAV from lockstep, with 20 % loss)
 WAYPOINT_RESEND_S = 0.25
+LANDED_M = 0.1  # a UAV this close above the landing altitude is down (the physics says so too)
+LANDING_SPARE_S = 30.0  # simulated s beyond the descent's own time before it is given up
 RETURN_BRAKE_S = 3.0  # simulated s the fleet holds before it returns (a hold settles in 3 s)
 COMMAND_RETRY_S = 0.5  # an unacknowledged command (ARM, MISSION_START, disarm) is re-sent
 DISARM_TIMEOUT_S = 5.0  # the end of the mission: disarm acknowledgements waited for this long
@@ -178,6 +180,9 @@ class GroundStation:
         self.user_hold = False  # a peer ground station holds the mission
         # a peer's return to launch: the payload's start, its goal from then on
         self.return_goal_ne_m: np.ndarray | None = None
+        self.landing_since: float | None = None  # simulated s of a land command (or an RTL's end)
+        self.landed_reason: str | None = None
+        self._latest_alt_m: dict[int, float] = {}  # each UAV's newest altitude (m, up)
         self._retargeted = False  # the reference planned to return_goal_ne_m
         self._brake_until_s = -math.inf  # the fleet holds until then (simulated s) to return
         self._mode_said: int | None = None  # the fleet mode last said to the physics
@@ -314,6 +319,8 @@ class GroundStation:
             want = "continue"
         elif command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             want = "return"
+        elif command == mavlink.MAV_CMD_NAV_LAND:
+            want = "land"
         elif command == mavlink.MAV_CMD_DO_SET_MODE and None not in p:
             main, sub = int(p[1]), int(p[2])  # PX4's custom main and sub mode
             if (main, sub) == (4, 3):
@@ -322,6 +329,8 @@ class GroundStation:
                 want = "continue"
             elif (main, sub) == (4, 5):
                 want = "return"
+            elif (main, sub) == (4, 6):
+                want = "land"
         if want == "return" and not self.source.can_retarget:
             want = None  # a trajectory mission has no planner to fly another route
         if want is None:  # another command or mode: the vehicle answers it (UNSUPPORTED)
@@ -329,8 +338,9 @@ class GroundStation:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         if self.peer_gcs.get(peer) != self._last_addr:
             result = mavlink.MAV_RESULT_DENIED
-        elif not self.flying or self.over:
-            result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        elif not self.flying or self.over or (self.landing_since is not None
+                                              and want != "land"):
+            result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # before, after, or landing
         else:
             result = mavlink.MAV_RESULT_ACCEPTED
             if want == "hold" and not self.user_hold:
@@ -341,6 +351,8 @@ class GroundStation:
                 log(f"continue from the ground station {peer[0]}.{peer[1]}")
             elif want == "return" and self.return_goal_ne_m is None:
                 self._return_to_launch(f"{peer[0]}.{peer[1]}")
+            elif want == "land":
+                self._land(f"the ground station {peer[0]}.{peer[1]}")
         mav = self.link.mav
         if target == contract.SYS_GCS:
             self.link.send(mav.command_ack_encode(command, result, 0, 0, *peer), self._last_addr)
@@ -385,6 +397,7 @@ class GroundStation:
                 p = np.array(p)
                 self.rec.vehicle_position(i - 1, t_ms, p)
                 self._latest_uav[i - 1] = p[:2]
+                self._latest_alt_m[i - 1] = -float(p[2])
             case events.VehicleAttitude(uav=i, time_ms=t_ms, quat_wxyz=q):
                 self.rec.vehicle_attitude(i - 1, t_ms, np.array(q))
             case events.WireTension(wire=i, time_ms=t_ms, tension_n=value):
@@ -433,6 +446,8 @@ class GroundStation:
                             f"{self.sim_time_s - self.t0:.1f} s")
                 elif ack.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and self.over:
                     self.disarmed.add(ack.system)
+                elif ack.command == mavlink.MAV_CMD_NAV_LAND and self.landing_since is not None:
+                    self._land_acked.add(ack.system)
                 elif ack.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE and self.paused:
                     self._pause_acked.add(ack.system)
 
@@ -516,10 +531,58 @@ class GroundStation:
     def fleet_mode(self) -> int:
         """What the fleet does, as a PX4 custom mode (vehicle_report's table): held (a peer's
         hold, an onboard lost), returning, or flying the mission."""
+        if self.landing_since is not None:
+            return vehicle_report.MODE_LAND
         if self.paused:
             return vehicle_report.MODE_HOLD
         return (vehicle_report.MODE_OFFBOARD if self.return_goal_ne_m is None
                 else vehicle_report.MODE_RTL)
+
+    def _land(self, by: str) -> None:
+        """Land the fleet where it is: the way-point stream stops, every onboard descends
+        holding its formation slot (NAV_LAND, re-sent until acknowledged) at land_speed_m_s
+        to land_altitude_m, the payload hanging below; the mission ends once every UAV is
+        down (``_landing``), not completed ("landed")."""
+        if self.landing_since is not None:
+            return
+        self.landing_since = self.sim_time_s
+        self._land_acked: set[int] = set()
+        self._land_sent = -1.0
+        self.events.write("mission_landing", sim_s=self.sim_time_s, by=by)
+        log(f"landing at t = {self.sim_time_s - self.t0:.1f} s ({by}): every UAV descends "
+            f"where it is to {self.mission.failsafe.land_altitude_m:g} m")
+
+    def _landing(self) -> None:
+        """While landing: NAV_LAND to every onboard until it acknowledges; over once every UAV
+        is within LANDED_M of the landing altitude, or after the time the descent takes plus
+        LANDING_SPARE_S (said so)."""
+        if self.landing_since is None or self.over:
+            return
+        now = time.monotonic()
+        if now - self._land_sent >= COMMAND_RETRY_S:
+            self._land_sent = now
+            for i in self.started - self._land_acked:
+                self._command(i, mavlink.MAV_CMD_NAV_LAND)
+        fs = self.mission.failsafe
+        alts = [self._latest_alt_m.get(i) for i in range(self.m)]
+        down = all(a is not None and a <= fs.land_altitude_m + LANDED_M for a in alts)
+        descent_s = (self.mission.flight.altitude_m - fs.land_altitude_m) / fs.land_speed_m_s
+        if down or self.sim_time_s - self.landing_since > descent_s + LANDING_SPARE_S:
+            self.landed_reason = ("landed" if down else
+                                  f"landing not done {descent_s + LANDING_SPARE_S:.0f} s after "
+                                  "the command")
+            self.end_ms = int(round(self.sim_time_s * 1e3))
+            self.over = True
+            log(f"{self.landed_reason} at t = {self.sim_time_s - self.t0:.1f} s")
+
+    def _ended_by(self) -> str | None:
+        """Why the mission ended short of its goal on a ground station's command, or None."""
+        parts = []
+        if self.return_goal_ne_m is not None:
+            parts.append("returned to launch")
+        if self.landed_reason is not None:
+            parts.append(self.landed_reason)
+        return " and ".join(parts) + " (a ground station's command)" if parts else None
 
     def _return_to_launch(self, by: str) -> None:
         """A ground station's return to launch: the payload's goal is its start from now on,
@@ -604,7 +667,7 @@ class GroundStation:
         of wall time since they were streamed (lockstep: an onboard waits for a lost one). A
         clock that moves brings the next instant and its repeats (resending on a slow host
         doubled the way-point traffic: M = 32 flew at x0.7 instead of x1.2)."""
-        if (self._newest_wp is None or self.paused or self.over
+        if (self._newest_wp is None or self.paused or self.over or self.landing_since is not None
                 or time.monotonic() - self._wp_sent_at < WAYPOINT_RESEND_S):
             return
         if self.sim_time_s > self._wp_sent_sim_s + 1e-9:  # the clock moves
@@ -615,7 +678,7 @@ class GroundStation:
         self._streamed(self._newest_wp)
 
     def _hold_or_continue(self) -> None:
-        if not self.paused:
+        if not self.paused or self.landing_since is not None:
             return
         whole = (len(self.started) == self.m and not self.rejoining and not self.user_hold
                  and self.sim_time_s >= self._brake_until_s
@@ -699,7 +762,7 @@ class GroundStation:
         self._last_status = now
         if self.final_state:
             state = self.final_state
-        elif self.over:
+        elif self.over or self.landing_since is not None:
             state = "landing"
         else:
             state = ("waiting" if not self.flying
@@ -849,8 +912,8 @@ class GroundStation:
             self._before_start.append((t, p))
         self.sim_time_s = max(self.sim_time_s, t)
         dt = self.mission.mpc.dt_s
-        while (self.flying and not self.over
-               and not self.paused and t >= self.wp_t0 + self._next_k * dt - 1e-4):
+        while (self.flying and not self.over and not self.paused and self.landing_since is None
+               and t >= self.wp_t0 + self._next_k * dt - 1e-4):
             self._outer_instant(t, p)
 
     def _outer_instant(self, t: float, p: np.ndarray) -> None:
@@ -861,6 +924,9 @@ class GroundStation:
                           np.array([self._latest_uav.get(i, np.full(2, np.nan))
                                     for i in range(self.m)]))
         if self.judge.over(k, k * self.mission.mpc.dt_s, p[:2]):
+            if self.return_goal_ne_m is not None and self.judge.finished:
+                self._land("back at the start")  # a return to launch ends on the ground
+                return
             self.end_ms = int(round(t * 1e3))
             self.over = True
             return
@@ -899,6 +965,7 @@ class GroundStation:
             self._abort_for_lost_onboards()
             self._hold_or_continue()
             self._resend_newest()
+            self._landing()
         if self.abort_reason is not None:
             log(f"mission aborted: {self.abort_reason}")
             return  # no disarm: the fleet's failsafes take over (hold, then land)
@@ -924,9 +991,7 @@ class GroundStation:
             zones=[Zone(tuple(z.centre_ne_m), z.radius_m) for z in m.zones],
             uav_radius_m=m.world.vehicle.radius_m, goal_ne_m=self.source.goal_ne_m,
             criteria=m.completion, finished=self.judge.finished,
-            stall_reason=self.abort_reason or self.judge.stall_reason or (
-                "returned to launch (a ground station's command)"
-                if self.return_goal_ne_m is not None else None),
+            stall_reason=self.abort_reason or self.judge.stall_reason or self._ended_by(),
             mpc_soft_steps=self.mpc_soft, mpc_fallback_steps=self.mpc_fallback,
             wall_time_s=time.perf_counter() - self.wall0, interrupted=interrupted)
         return metrics, series

@@ -194,6 +194,16 @@ class OnboardNode:
                     self.control.hold_position(0, self.failsafe.hold_ne_m)
                     log(self.id, f"mission paused by the ground station at t = "
                         f"{self._last_t:.2f} s: holding")
+            elif cmd.command == mavlink.MAV_CMD_NAV_LAND:
+                # the ground station lands the fleet: down where it is, in formation
+                if not self.started:
+                    result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+                elif self.failsafe.land(self._last_pos[:2]):
+                    self.buffer.clear()
+                    self.control.hold_position(0, self.failsafe.hold_ne_m)
+                    log(self.id, f"landing (the ground station's command) at t = "
+                        f"{self._last_t:.2f} s: down at {self.failsafe_params.land_speed_m_s:g} "
+                        f"m/s to {self.failsafe_params.land_altitude_m:g} m where it is")
             else:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
             self.link.send(self.link.mav.command_ack_encode(cmd.command, result, 0, 0,
@@ -265,7 +275,8 @@ class OnboardNode:
         now = time.monotonic()
         if now - self._last_beat >= 1.0:
             self._last_beat = now
-            if self.started and self.failsafe.mode is not FlightMode.MISSION:
+            if (self.started and self.failsafe.mode is not FlightMode.MISSION
+                    and not self.failsafe.commanded):
                 state = mavlink.MAV_STATE_CRITICAL  # flying its failsafe
             elif self.started:
                 state = mavlink.MAV_STATE_ACTIVE

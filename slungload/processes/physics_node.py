@@ -201,8 +201,12 @@ class PhysicsNode:
                                    mavlink.MAV_LANDED_STATE_ON_GROUND if down
                                    else mavlink.MAV_LANDED_STATE_LANDING)
         if self._cmd_time[i] >= 0:  # flown by its onboard, in the fleet's mode (its GCS's word)
-            return vr.VehiclePhase(True, self.fleet_mode, mavlink.MAV_STATE_ACTIVE,
-                                   mavlink.MAV_LANDED_STATE_IN_AIR)
+            landed = mavlink.MAV_LANDED_STATE_IN_AIR
+            if self.fleet_mode == vr.MODE_LAND:  # down: at the landing altitude (no ground yet)
+                down = -position_ned_m[2] <= self.failsafe_params.land_altitude_m + 0.1
+                landed = (mavlink.MAV_LANDED_STATE_ON_GROUND if down
+                          else mavlink.MAV_LANDED_STATE_LANDING)
+            return vr.VehiclePhase(True, self.fleet_mode, mavlink.MAV_STATE_ACTIVE, landed)
         return vr.VehiclePhase(True, vr.MODE_HOLD, mavlink.MAV_STATE_STANDBY,
                                mavlink.MAV_LANDED_STATE_IN_AIR)
 

@@ -207,11 +207,15 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
     assert max(held_speeds) < 0.1
 
 
-def test_mavsdk_return_to_launch_brings_the_payload_back_to_its_start(tmp_path):
+def _command_flight(tmp_path, command: str, until_mode: str):
+    """The short mission at x2 (lockstep), MAVSDK on the forward port: once UAV 1 flies under
+    way (Offboard, over 1.5 m/s, 2 s more), ``Action(uav1).<command>()``; the modes UAV 1 then
+    reports (until ``until_mode``) and its landed states after, the run's metrics, events and
+    series."""
     mavsdk, Telemetry, FlightMode, _, _, Action, _ = _mavsdk()
+    from mavsdk.plugins.telemetry import LandedState
+
     mission_file = short_mission_file(tmp_path)
-    mission = load_mission(str(mission_file))
-    start = mission.flight.start_ne_m
     offset = free_offset()
     sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
         mavsdk.ComponentType.GROUND_STATION))
@@ -223,6 +227,7 @@ def test_mavsdk_return_to_launch_brings_the_payload_back_to_its_start(tmp_path):
                              str(mission_file), "--speed", "2", "--no-web", "--no-signing",
                              "--json", "--out", str(out), "--port-offset", str(offset)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    landed: list[str] = []
     try:
         deadline = time.monotonic() + DEADLINE_S
         uav1 = tel1 = None
@@ -234,33 +239,89 @@ def test_mavsdk_return_to_launch_brings_the_payload_back_to_its_start(tmp_path):
                 tel1 = None if uav1 is None else Telemetry(uav1)
             time.sleep(0.2)
         time.sleep(2.0)  # well on its way (x2: 4 s of flight)
-        Action(uav1).return_to_launch()  # raises unless accepted
-        modes = _modes(tel1, FlightMode, 30.0, until="RETURN_TO_LAUNCH", proc=proc)
+        getattr(Action(uav1), command)()  # raises unless accepted
+        modes = _modes(tel1, FlightMode, 60.0, until=until_mode, proc=proc)
+        while proc.poll() is None and time.monotonic() < deadline:
+            state = LandedState(tel1.landed_state()).name
+            if not landed or landed[-1] != state:
+                landed.append(state)
+            time.sleep(0.1)
         stdout, stderr = proc.communicate(timeout=DEADLINE_S)
     finally:
         if proc.poll() is None:
             proc.kill()
         sdk.destroy()
-    assert proc.returncode == 1, stderr[-3000:]  # not completed: returned
-    metrics = json.loads(stdout)
+    assert proc.returncode == 1, stderr[-3000:]  # not completed: ended by the command
     evs = [json.loads(ln) for ln in (out / "events.jsonl").read_text().splitlines()]
-    returning = next(e for e in evs if e["event"] == "mission_returning")
     with np.load(out / "timeseries.npz") as ts:
-        t, load = ts["time_s"], ts["payload_position_ned_m"][:, :2]
-    at_return = load[np.searchsorted(t, returning["sim_s"] - metrics_t0(evs))]
+        series = {k: ts[k] for k in ts.files}
+    return json.loads(stdout), evs, series, modes, landed
+
+
+def test_mavsdk_return_to_launch_brings_the_payload_back_to_its_start(tmp_path):
+    """RTL: the fleet holds, the payload goes back to its start around the zones (Return),
+    then lands there (Land), as PX4's RTL does."""
+    metrics, evs, ts, modes, landed = _command_flight(tmp_path, "return_to_launch", "LAND")
+    mission = load_mission(str(tmp_path / "paper-obstacles-short.toml"))
+    start = mission.flight.start_ne_m
+    returning = next(e for e in evs if e["event"] == "mission_returning")
+    landing = next(e for e in evs if e["event"] == "mission_landing")
+    t, load = ts["time_s"], ts["payload_position_ned_m"][:, :2]
+    t0 = metrics_t0(evs)
+    at_return = load[np.searchsorted(t, returning["sim_s"] - t0)]
+    back = load[np.searchsorted(t, landing["sim_s"] - t0)]
     away = float(np.linalg.norm(at_return - start))
-    end = float(np.linalg.norm(load[-1] - start))
-    print(f"RTL at {away:.2f} m from the start; modes {modes}; ended {end:.2f} m from it; "
-          f"{metrics['failure_reason']}; E_max {metrics['e_max_m']:.3f} m; clearance "
+    print(f"RTL at {away:.2f} m from the start; modes {modes}, landed states {landed}; back "
+          f"{np.linalg.norm(back - start):.2f} m from it, ended {np.linalg.norm(load[-1] - start):.2f}"
+          f" m; {metrics['failure_reason']}; E_max {metrics['e_max_m']:.3f} m; clearance "
           f"{metrics['min_zone_clearance_m']}")
-    assert modes[-1] == "RETURN_TO_LAUNCH"
+    assert modes[-3:] == ["HOLD", "RETURN_TO_LAUNCH", "LAND"]
     assert away > 3.0  # it had gone some way
-    assert end < 1.0
-    assert metrics["failure_reason"] == "returned to launch (a ground station's command)"
+    assert np.linalg.norm(back - start) < 1.0 and np.linalg.norm(load[-1] - start) < 1.0
+    assert metrics["failure_reason"] == ("returned to launch and landed (a ground station's "
+                                         "command)")
     assert metrics["min_zone_clearance_m"] is None or metrics["min_zone_clearance_m"] >= 0.0
+    _landed_in_formation(mission, ts, landing["sim_s"] - t0, landed)
+
+
+def test_mavsdk_land_brings_the_formation_down_with_its_payload(tmp_path):
+    """Land: the way-points stop, every UAV descends where it is, holding its slot, to the
+    landing altitude (the payload hanging below it), Land then on the ground."""
+    metrics, evs, ts, modes, landed = _command_flight(tmp_path, "land", "LAND")
+    mission = load_mission(str(tmp_path / "paper-obstacles-short.toml"))
+    landing = next(e for e in evs if e["event"] == "mission_landing")
+    print(f"land: modes {modes}, landed states {landed}; {metrics['failure_reason']}")
+    assert modes[-2:] == ["OFFBOARD", "LAND"]
+    # ended where it landed (the evaluation adds how far that is from the goal)
+    assert metrics["failure_reason"].startswith("landed (a ground station's command); payload "
+                                                "ended")
+    _landed_in_formation(mission, ts, landing["sim_s"] - metrics_t0(evs), landed)
+
+
+def _landed_in_formation(mission, ts, t_land: float, landed: list[str]) -> None:
+    """From t_land on: every UAV down to the landing altitude, the formation's shape kept
+    (each pair's horizontal distance within 0.5 m of its value at t_land), the payload under
+    the formation on taut wires, moving less than 1.5 m; MAVSDK saw it landing."""
+    t = ts["time_s"]
+    k0 = np.searchsorted(t, t_land)
+    uav, load = ts["uav_position_ned_m"], ts["payload_position_ned_m"]
+    land_alt = mission.failsafe.land_altitude_m
+    final_alt = -uav[-1, :, 2]
+    assert np.all(np.abs(final_alt - land_alt) < 0.15), final_alt
+    pairs = np.linalg.norm(uav[k0:, :, None, :2] - uav[k0:, None, :, :2], axis=-1)
+    drift = float(np.abs(pairs - pairs[0]).max())
+    moved = float(np.linalg.norm(load[k0:, :2] - load[k0, :2], axis=1).max())
+    centre = uav[-1, :, :2].mean(axis=0)
+    print(f"landed: UAV altitudes {np.round(final_alt, 2).tolist()}, formation drift "
+          f"{drift:.3f} m, payload moved {moved:.2f} m, payload {-load[-1, 2]:.2f} m up, "
+          f"{np.linalg.norm(load[-1, :2] - centre):.2f} m off the formation's centre")
+    assert drift < 0.5 and moved < 1.5
+    assert np.linalg.norm(load[-1, :2] - centre) < 0.5
+    assert -load[-1, 2] < land_alt  # below the UAVs, on its wires
+    assert (ts["wire_tension_n"][-1] > 0).all()
+    assert "LANDING" in landed, landed  # MAVSDK saw it land
 
 
 def metrics_t0(evs: list[dict]) -> float:
     """The simulation time the mission started (its series' time origin)."""
     return next(e["time_s"] for e in evs if e["event"] == "first_waypoint")
-
