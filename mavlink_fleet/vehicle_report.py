@@ -32,6 +32,7 @@ come from the mission's origin (``common.geodetic``); GPS_RAW_INT is the truth a
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -151,6 +152,13 @@ def heartbeat(mav, phase: VehiclePhase):
                                 phase.custom_mode, phase.system_status)
 
 
+@functools.lru_cache(maxsize=1024)
+def _home_geodetic(origin: GeodeticOrigin, home_ned_m: tuple[float, ...]):
+    """A home's lat/lon/alt: it never moves, and HOME_POSITION goes at 1 Hz per vehicle
+    (a pymap3d call costs ~0.1-0.3 ms)."""
+    return origin.to_geodetic(home_ned_m)
+
+
 def gps_global_origin(mav, origin: GeodeticOrigin, t_s: float):
     """GPS_GLOBAL_ORIGIN: where a local frame's NED (0, 0, 0) is (1e-7 deg: ~1 cm steps)."""
     return mav.gps_global_origin_encode(int(round(origin.lat_deg * 1e7)),
@@ -225,7 +233,7 @@ def encode(mav, name: str, s: VehicleSample, phase: VehiclePhase, origin: Geodet
     if name == "EXTENDED_SYS_STATE":
         return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, phase.landed_state)
     if name == "HOME_POSITION":
-        lat, lon, alt = origin.to_geodetic(home_ned_m)
+        lat, lon, alt = _home_geodetic(origin, tuple(float(x) for x in home_ned_m))
         return mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)),
                                         int(round(alt * 1e3)), float(home_ned_m[0]),
                                         float(home_ned_m[1]), float(home_ned_m[2]),
