@@ -217,8 +217,6 @@ def _cmd_missions(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from slungload.processes.autopilot_standin import STANDIN_FLAVOURS
-
     parser = argparse.ArgumentParser(
         prog="slungload",
         description="SITL ground station for a multicopter swarm carrying a slung payload.",
@@ -256,17 +254,12 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--no-web", action="store_true", help="do not start the web view")
     st.add_argument("--port", type=int, default=8080, help="web view port")
     st.add_argument("--out", help="run folder (default runs/NAME-sitl-TIME)")
-    st.add_argument("--autopilot-standin", choices=STANDIN_FLAVOURS,
-                    help="fly each UAV through a stand-in autopilot (mixed: odd UAVs "
-                         "ArduPilot, even PX4)")
-    st.add_argument("--standin-ekf-origins", metavar="N,E,D;...",
-                    help="each stand-in's EKF origin, metres from the mission's origin (one "
-                         "for all, or one per UAV): their local frames differ by these")
     st.add_argument("--port-offset", type=int, default=0, help="shift every MAVLink port")
     st.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    from slungload.processes.commands import add_link_shaping_arguments
+    from slungload.processes.commands import add_link_shaping_arguments, add_standin_arguments
 
     add_link_shaping_arguments(st)
+    add_standin_arguments(st)
     sg = st.add_argument_group("signing", "MAVLink 2 signing of every link (default: on, a "
                                "fresh random key per run, in the run folder as signing.key)")
     k = sg.add_mutually_exclusive_group()

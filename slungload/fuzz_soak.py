@@ -93,15 +93,16 @@ class FuzzRun:
 
 
 def fuzz_run(run: int, run_dir: Path, mission: str, budget: int, rate_hz: float,
-             rng: np.random.Generator, port_offset: int) -> FuzzRun:
-    """One flight under fuzz: at most ``budget`` datagrams at ``rate_hz``."""
+             rng: np.random.Generator, port_offset: int, speed: float = 1.0) -> FuzzRun:
+    """One flight under fuzz (lockstep throttled to ``speed``): at most ``budget`` datagrams
+    at ``rate_hz``."""
     from slungload.mission import load_mission
 
     ports = contract.Ports.shifted(port_offset)
     n_uavs = load_mission(mission).world.n_uavs
     targets = [ports.physics, ports.gcs] + [ports.onboard(i) for i in range(1, n_uavs + 1)]
     proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission", mission,
-                             "--speed", "1", "--no-web", "--no-signing", "--json", "--out",
+                             "--speed", repr(speed), "--no-web", "--no-signing", "--json", "--out",
                              str(run_dir), "--port-offset", str(port_offset)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sent = [0]
@@ -143,7 +144,7 @@ def _port_taken(run_dir: Path) -> bool:
 
 def soak_fuzz(messages: int, out_dir: Path, *, rate_hz: float = 1000.0, seed: int | None = None,
               mission: str = "paper-obstacles", port_offset: int | None = None,
-              log=print) -> dict:
+              speed: float = 1.0, log=print) -> dict:
     """Runs under fuzz until ``messages`` datagrams were sent; a summary (JSON-able)."""
     if messages < 1:
         raise ValueError(f"soak fuzz: --messages = {messages} must be >= 1")
@@ -158,7 +159,8 @@ def soak_fuzz(messages: int, out_dir: Path, *, rate_hz: float = 1000.0, seed: in
     while sent < messages:
         offset = transport.free_port_offset(64) if port_offset is None else port_offset
         run_dir = out_dir / (f"run{len(runs) + 1:02d}" + (f"-retry{retries}" if retries else ""))
-        r = fuzz_run(len(runs) + 1, run_dir, mission, messages - sent, rate_hz, rng, offset)
+        r = fuzz_run(len(runs) + 1, run_dir, mission, messages - sent, rate_hz, rng, offset,
+                     speed)
         if _port_taken(run_dir) and retries < 3:
             # another program bound one of the fleet's ports between the choice and the bind:
             # not a finding of the fuzz; fly that run again on other ports

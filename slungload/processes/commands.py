@@ -77,6 +77,17 @@ def positive_speed(text: str) -> float:
     return value
 
 
+def add_standin_arguments(p) -> None:
+    """The stand-in autopilots' flags, the same on ``slungload sitl`` and ``physics``."""
+    p.add_argument("--autopilot-standin", choices=STANDIN_FLAVOURS,
+                   help="fly each UAV through a stand-in autopilot answering like this one "
+                        "(mixed: odd UAVs ArduPilot, even PX4)")
+    p.add_argument("--standin-ekf-origins", metavar="N,E,D;...",
+                   help="each stand-in's EKF origin, metres from the mission's origin (one for "
+                        "all, or one per UAV; default: the mission's origin): their local "
+                        "frames differ by these")
+
+
 def add_link_shaping_arguments(p) -> None:
     """The link shaper's flags (``mavlink_fleet.link_shaper``), the same on ``slungload sitl``
     and on every process it starts."""
@@ -471,12 +482,7 @@ def add_process_commands(sub) -> None:
     p.add_argument("--gcs", help="ground station HOST:PORT")
     p.add_argument("--port-offset", type=int, default=0, help="shift every default port")
     p.add_argument("--stats", help="write step statistics (JSON) here at the end")
-    p.add_argument("--autopilot-standin", choices=STANDIN_FLAVOURS,
-                   help="fly each UAV by a stand-in autopilot answering like this one "
-                        "(mixed: odd UAVs ArduPilot, even PX4)")
-    p.add_argument("--standin-ekf-origins", metavar="N,E,D;...",
-                   help="each stand-in's EKF origin, metres from the mission's origin (one for "
-                        "all, or one per UAV); default: the mission's origin")
+    add_standin_arguments(p)
     p.add_argument("--telemetry-hz", type=float, default=contract.TELEMETRY_HZ,
                    help="vehicle and payload telemetry to the ground station, Hz (must divide "
                         f"the inner rate and the outer step; default {contract.TELEMETRY_HZ:g})")

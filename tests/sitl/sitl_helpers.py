@@ -13,21 +13,25 @@ from waiting import wait_until
 from mavlink_fleet import transport
 
 SHORT_GOAL_NE_M = (35.0, 35.0)
+# 14 m from the start, clear of every zone: ~12 s of flight, for tests where a flight must
+# happen and its path does not matter (a cold compile, the ready handshake)
+HOP_GOAL_NE_M = (15.0, 15.0)
 
 
-def short_mission_file(directory: Path) -> Path:
+def short_mission_file(directory: Path, goal_ne_m: tuple[float, float] = SHORT_GOAL_NE_M) -> Path:
     """paper-obstacles with the goal at SHORT_GOAL_NE_M: the same fleet, zones (the path passes
     2 m from zone 2's safety ring) and controllers, 26.5 s of flight instead of 80.5 s (the
     suite's short version of a whole-flight check; the full mission is for the soak and the
-    closing notes)."""
+    closing notes). With ``goal_ne_m`` HOP_GOAL_NE_M: a hop (paper-obstacles-hop.toml)."""
     import dataclasses
 
     from slungload.mission import load_mission, mission_to_toml
 
     base = load_mission("paper-obstacles")
-    short = dataclasses.replace(base, name="paper-obstacles-short", planner=dataclasses.replace(
-        base.planner, goal_ne_m=SHORT_GOAL_NE_M))
-    path = Path(directory) / "paper-obstacles-short.toml"
+    name = "paper-obstacles-short" if goal_ne_m == SHORT_GOAL_NE_M else "paper-obstacles-hop"
+    short = dataclasses.replace(base, name=name, planner=dataclasses.replace(
+        base.planner, goal_ne_m=goal_ne_m))
+    path = Path(directory) / f"{name}.toml"
     path.write_text(mission_to_toml(short))
     return path
 

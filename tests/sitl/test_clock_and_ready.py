@@ -20,7 +20,7 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
-from sitl_helpers import free_offset, short_mission_file  # noqa: E402  (tests/sitl, on the test path)
+from sitl_helpers import HOP_GOAL_NE_M, free_offset, short_mission_file  # noqa: E402  (tests/sitl, on the test path)
 from waiting import wait_until  # noqa: E402
 
 from mavlink_fleet import contract  # noqa: E402
@@ -48,11 +48,11 @@ def two_cpu_burners():
 @pytest.mark.slow
 def test_default_clock_from_a_cold_cache_on_a_busy_host(tmp_path: Path, two_cpu_burners):
     """`slungload sitl` with no clock flag, every compiled function compiled in this run
-    (fresh NUMBA_CACHE_DIR), two CPU burners: the mission completes as in-process. (The short
-    paper-obstacles: the default clock is real time, and the compile is what is tested; the
+    (fresh NUMBA_CACHE_DIR), two CPU burners: the mission completes as in-process. (A 14 m hop
+    of paper-obstacles: the default clock is real time, and the compile is what is tested; the
     whole mission from a cold cache is README's first command, tried before each resolve.)"""
     out = tmp_path / "run"
-    mission = short_mission_file(tmp_path)
+    mission = short_mission_file(tmp_path, HOP_GOAL_NE_M)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
     proc = subprocess.run([*CLI, "sitl", "--mission", str(mission), "--no-web", "--json",
                            "--out", str(out), "--port-offset", str(free_offset())],
@@ -95,7 +95,7 @@ def test_no_waypoint_before_every_onboard_is_ready(tmp_path: Path):
     way-point (nor ARM) goes to any UAV before it is ready. The mission starts at once
     (``flight.start_ahead_s = 0``): the lockstep clock runs on during the ARM / MISSION_START
     handshake, past instant 0, and each outer instant is still sampled at the instant."""
-    spec = load_mission("paper-obstacles")
+    spec = load_mission(str(short_mission_file(tmp_path, HOP_GOAL_NE_M)))  # the start is tested
     spec = dataclasses.replace(spec, flight=dataclasses.replace(spec.flight, start_ahead_s=0.0))
     mission = str(tmp_path / "mission.toml")
     Path(mission).write_text(mission_to_toml(spec))
@@ -151,7 +151,8 @@ def test_no_waypoint_before_every_onboard_is_ready(tmp_path: Path):
         tlog, lambda m: m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
         and m.get_srcSystem() == contract.SYS_GCS)
     first_cmd = _first_packet_time_us(
-        tlog, lambda m: m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == contract.SYS_GCS)
+        tlog, lambda m: m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == contract.SYS_GCS
+        and m.target_component == contract.COMP_ONBOARD)  # (the fleet's mode goes to 100.1)
     assert booting is not None and ready is not None and first_wp is not None
     print(f"\nonboard 3 heard booting {ready - booting:.1f} s before it said ready; first "
           f"way-point {first_wp - ready:.2f} s after")

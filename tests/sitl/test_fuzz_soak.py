@@ -27,8 +27,9 @@ def test_random_messages_are_valid_mavlink2_of_many_types_and_sources():
 
 
 def test_a_flight_under_random_valid_messages_completes_with_no_traceback(tmp_path):
+    # x2: the 26.5 s flight in ~13 s of wall time, 1,000 datagrams a second meanwhile
     summary = soak_fuzz(15_000, tmp_path / "soak", rate_hz=1000.0, seed=7,
-                        mission=str(short_mission_file(tmp_path)))
+                        mission=str(short_mission_file(tmp_path)), speed=2.0)
     run = summary["every_run"][0]
     print(f"\nfuzz: {run['sent']} datagrams in run 1; E_mean {run['e_mean_m']} m, E_max "
           f"{run['e_max_m']} m; {summary['passed']}/{summary['runs']} runs passed")

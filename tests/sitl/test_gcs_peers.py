@@ -34,7 +34,7 @@ from slungload.mission import load_mission  # noqa: E402
 
 pytestmark = pytest.mark.slow
 DEADLINE_S = 600.0
-HOLD_S = 6.0  # wall (x1: simulated) seconds between the hold and the continue
+HOLD_S = 4.0  # wall seconds between the hold and the continue (x2: 8 s of flight)
 
 
 def _mavsdk():
@@ -66,6 +66,23 @@ def _flying(state: dict) -> bool:
             and math.isfinite(state["lat"]) and math.isfinite(state["volts"]))
 
 
+def _peer_and_fleet(mavsdk, mission_file, out, *, speed: float):
+    """MAVSDK listening on the forward port of a fleet then launched (lockstep at ``speed``,
+    signing off): (the Mavsdk, the launcher's Popen)."""
+    offset = free_offset()
+    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
+        mavsdk.ComponentType.GROUND_STATION))
+    assert sdk.add_any_connection(
+        f"udpin://127.0.0.1:{contract.Ports.shifted(offset).gcs_forward}") \
+        == mavsdk.ConnectionResult.SUCCESS
+    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
+                             str(mission_file), "--speed", repr(speed), "--no-web",
+                             "--no-signing", "--json", "--out", str(out), "--port-offset",
+                             str(offset)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    return sdk, proc
+
+
 def _modes(tel, FlightMode, for_s: float, *, until: str | None = None, proc=None) -> list:
     """The flight modes MAVSDK reports over ``for_s`` of wall time (or until ``until``), in
     order, each once per run of it."""
@@ -86,17 +103,8 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
     mission_file = short_mission_file(tmp_path)
     mission = load_mission(str(mission_file))
     m = mission.world.n_uavs
-    offset = free_offset()
-    ports = contract.Ports.shifted(offset)
-    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
-        mavsdk.ComponentType.GROUND_STATION))
-    assert sdk.add_any_connection(f"udpin://127.0.0.1:{ports.gcs_forward}") \
-        == mavsdk.ConnectionResult.SUCCESS
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
-                             str(mission_file), "--speed", "1", "--no-web", "--no-signing",
-                             "--json", "--out", str(out), "--port-offset", str(offset)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sdk, proc = _peer_and_fleet(mavsdk, mission_file, out, speed=2.0)
     seen: dict[int, dict] = {}  # each UAV's first state that looked flying the mission
     last: dict[int, dict] = {}
     try:
@@ -215,18 +223,8 @@ def _command_flight(tmp_path, command: str, until_mode: str):
     mavsdk, Telemetry, FlightMode, _, _, Action, _ = _mavsdk()
     from mavsdk.plugins.telemetry import LandedState
 
-    mission_file = short_mission_file(tmp_path)
-    offset = free_offset()
-    sdk = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
-        mavsdk.ComponentType.GROUND_STATION))
-    assert sdk.add_any_connection(
-        f"udpin://127.0.0.1:{contract.Ports.shifted(offset).gcs_forward}") \
-        == mavsdk.ConnectionResult.SUCCESS
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "slungload.cli", "sitl", "--mission",
-                             str(mission_file), "--speed", "2", "--no-web", "--no-signing",
-                             "--json", "--out", str(out), "--port-offset", str(offset)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sdk, proc = _peer_and_fleet(mavsdk, short_mission_file(tmp_path), out, speed=2.0)
     landed: list[str] = []
     try:
         deadline = time.monotonic() + DEADLINE_S
@@ -282,20 +280,6 @@ def test_mavsdk_return_to_launch_brings_the_payload_back_to_its_start(tmp_path):
                                          "command)")
     assert metrics["min_zone_clearance_m"] is None or metrics["min_zone_clearance_m"] >= 0.0
     _landed_in_formation(mission, ts, landing["sim_s"] - t0, landed)
-
-
-def test_mavsdk_land_brings_the_formation_down_with_its_payload(tmp_path):
-    """Land: the way-points stop, every UAV descends where it is, holding its slot, to the
-    landing altitude (the payload hanging below it), Land then on the ground."""
-    metrics, evs, ts, modes, landed = _command_flight(tmp_path, "land", "LAND")
-    mission = load_mission(str(tmp_path / "paper-obstacles-short.toml"))
-    landing = next(e for e in evs if e["event"] == "mission_landing")
-    print(f"land: modes {modes}, landed states {landed}; {metrics['failure_reason']}")
-    assert modes[-2:] == ["OFFBOARD", "LAND"]
-    # ended where it landed (the evaluation adds how far that is from the goal)
-    assert metrics["failure_reason"].startswith("landed (a ground station's command); payload "
-                                                "ended")
-    _landed_in_formation(mission, ts, landing["sim_s"] - metrics_t0(evs), landed)
 
 
 def _landed_in_formation(mission, ts, t_land: float, landed: list[str]) -> None:

@@ -116,13 +116,10 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
         fleet.communicate(timeout=FLIGHT_S)
         assert fleet.returncode == 0
     finally:
-        try:
-            mavproxy.stdin.write("exit\n")
-            mavproxy.stdin.flush()
-            mavproxy.wait(timeout=30)
-        except (OSError, subprocess.TimeoutExpired):
-            mavproxy.kill()
-            mavproxy.wait()
+        # killed: MAVProxy 1.8 reading a pipe hung on after "exit" and after SIGTERM for the
+        # whole 30 s wait (half of this test's time); its tlog is what it wrote by then
+        mavproxy.kill()
+        mavproxy.wait()
         if fleet.poll() is None:
             fleet.terminate()  # the launcher stops every process it started
             fleet.wait(timeout=120)

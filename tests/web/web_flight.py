@@ -8,6 +8,7 @@ physics did; test_web_live.py checks it, test_web_replay.py replays its run fold
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import time
 from types import SimpleNamespace
@@ -35,11 +36,11 @@ from slungload.mission import load_mission, mission_to_toml
 MISSION = "klausen-circle"
 # Lockstep throttled to twice the wall clock (the physics' default clock, --speed 2; the
 # onboards in lockstep too): the page is clicked while the UAVs fly, and a flight as fast as
-# possible (--lockstep) of this mission (~50 s simulated) can end in 5 s of wall time, before
+# possible (--lockstep) of this mission (36 s simulated) can end in 4 s of wall time, before
 # the clicks are done. A busy host only slows the flight down; nothing here assumes its speed.
 SPEED = 2.0
 CONTROL_S = 60.0  # deadline for an answer of the physics to a control of the page
-# deadline for the whole flight: ~50 s simulated at x2, or slower on a busy host (lockstep
+# deadline for the whole flight: 36 s simulated at x2, or slower on a busy host (lockstep
 # never skips a step: a slow host makes a slow flight)
 FLIGHT_S = 600.0
 CLI = [PY, "-m", "slungload.cli"]
@@ -98,7 +99,10 @@ def fly_and_watch(browser, run):
     """Fly MISSION with the web view open in ``browser``; return what was seen."""
     logs = run / "logs"
     logs.mkdir(parents=True)
-    mission = load_mission(MISSION)
+    base = load_mission(MISSION)
+    # 36 s of flight instead of 50 (x2: 18 s of wall time, time enough for the clicks)
+    mission = dataclasses.replace(base, trajectory=dataclasses.replace(
+        base.trajectory, accelerate_s=12.0, cruise_s=12.0, decelerate_s=12.0))
     mfile = run / "mission.toml"
     mfile.write_text(mission_to_toml(mission))
     m = mission.world.n_uavs

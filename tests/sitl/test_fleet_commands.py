@@ -1,0 +1,167 @@
+"""A peer ground station's fleet commands through the ground station (issue 14), in process,
+over real UDP sockets on 127.0.0.1 with real MAVLink bytes: the physics and the onboards are
+sockets that record what reaches them, the peer (as QGroundControl or MAVSDK) a Link.
+
+Land (NAV_LAND to a UAV's autopilot): answered ACCEPTED as that vehicle, through the physics
+(``contract.vehicle_answer``); every started onboard gets NAV_LAND until it acknowledges; the
+fleet's mode is Land; the mission ends once every UAV is down. A peer that never said it is a
+ground station is DENIED; return to launch on a trajectory mission goes on to the vehicle (which
+answers UNSUPPORTED)."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from mavlink_fleet import contract, transport, vehicle_report  # noqa: E402
+from slungload.mission import load_mission  # noqa: E402
+from slungload.processes.gcs_node import GroundStation  # noqa: E402
+
+WAIT_S = 30.0
+
+
+class _Ear:
+    """A UDP socket standing in for a process: every message that reaches it, parsed."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.addr = self.sock.getsockname()
+        self.heard: list = []
+
+    def read(self) -> list:
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except BlockingIOError:
+                return self.heard
+            self.heard += mavlink.MAVLink(None).parse_buffer(data) or []
+
+
+def _flying(mission_name: str):
+    link = transport.Link(0, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS)
+    gs = GroundStation(load_mission(mission_name), link)
+    physics, onboards = _Ear(), {i: _Ear() for i in range(1, gs.m + 1)}
+    gs.physics_addr = physics.addr
+    for i, ear in onboards.items():
+        gs.onboard[i] = ear.addr
+    gs.flying, gs.started = True, set(onboards)
+    peer = transport.Link(0, src_system=245, src_component=190)
+    return gs, link, physics, onboards, peer
+
+
+def _pump_until(gs, cond, what: str) -> None:
+    deadline = time.monotonic() + WAIT_S
+    while not cond():
+        assert time.monotonic() < deadline, what
+        gs._pump(0.02)
+        gs._landing()
+
+
+def _send(peer, gs, msg) -> None:
+    peer.send(msg, ("127.0.0.1", gs.link.port))
+
+
+def _land(peer, target: int):
+    return peer.mav.command_long_encode(target, contract.COMP_AUTOPILOT,
+                                        mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def _answers(ear: _Ear) -> list:
+    return [m for m in ear.read() if m.get_type() == "COMMAND_ACK"]
+
+
+def test_a_peers_land_lands_the_fleet_and_ends_the_mission():
+    gs, link, physics, onboards, peer = _flying("paper-obstacles")
+    try:
+        # no MAV_TYPE_GCS heartbeat yet: denied, nothing else happens
+        _send(peer, gs, _land(peer, 2))
+        _pump_until(gs, lambda: _answers(physics), "the first land was not answered")
+        ack = _answers(physics)[-1]
+        assert (ack.command, ack.result, ack.result_param2) == (
+            mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_DENIED, 2)
+        assert gs.landing_since is None
+        # a ground station's heartbeat, then land: accepted as vehicle 2 (through the physics)
+        _send(peer, gs, peer.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+        _send(peer, gs, _land(peer, 2))
+        _pump_until(gs, lambda: len(_answers(physics)) >= 2, "the land was not answered")
+        ack = _answers(physics)[-1]
+        assert (ack.command, ack.result, ack.result_param2) == (
+            mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_ACCEPTED, 2)
+        assert (ack.target_system, ack.target_component) == (245, 190)  # the peer's answer
+        assert gs.fleet_mode() == vehicle_report.MODE_LAND
+        modes = [contract.parse_fleet_mode(m) for m in physics.read()
+                 if m.get_type() == "COMMAND_LONG"]
+        assert modes and modes[-1] == vehicle_report.MODE_LAND  # said to the physics
+        # every onboard is told to land (and no way-point streams meanwhile)
+        _pump_until(gs, lambda: all(any(m.get_type() == "COMMAND_LONG"
+                                        and m.command == mavlink.MAV_CMD_NAV_LAND
+                                        for m in ear.read()) for ear in onboards.values()),
+                    "not every onboard was told to land")
+        assert not any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+                       for ear in onboards.values() for m in ear.heard)
+        # the mission ends once every UAV is down, not before
+        land_alt = gs.mission.failsafe.land_altitude_m
+        gs._latest_alt_m = {0: land_alt, 1: land_alt + 0.05, 2: land_alt, 3: land_alt + 2.0}
+        gs._landing()
+        assert not gs.over
+        gs._latest_alt_m[3] = land_alt + 0.08
+        gs._landing()
+        assert gs.over and gs._ended_by() == "landed (a ground station's command)"
+    finally:
+        for ear in [physics, *onboards.values()]:
+            ear.sock.close()
+        peer.close()
+        link.close()
+
+
+def test_return_to_launch_on_a_trajectory_mission_goes_on_to_the_vehicle():
+    """klausen-circle has no planner to fly another route: the ground station does not take
+    the RTL; routed to vehicle 1's autopilot (the physics), which answers it itself."""
+    gs, link, physics, onboards, peer = _flying("klausen-circle")
+    try:
+        _send(peer, gs, peer.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+        _send(peer, gs, peer.mav.command_long_encode(
+            1, contract.COMP_AUTOPILOT, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0,
+            0, 0, 0, 0, 0, 0, 0))
+        _pump_until(gs, lambda: any(m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 245
+                                    for m in physics.read()), "the RTL was not routed on")
+        assert gs.return_goal_ne_m is None and gs.fleet_mode() == vehicle_report.MODE_OFFBOARD
+        assert not _answers(physics)  # no answer of the ground station's own
+    finally:
+        for ear in [physics, *onboards.values()]:
+            ear.sock.close()
+        peer.close()
+        link.close()
+
+
+@pytest.mark.parametrize("mode", [(4, 6), (4, 5)])
+def test_px4_land_and_return_modes_are_the_fleet_commands(mode):
+    """DO_SET_MODE to PX4's AUTO/LAND or AUTO/RTL (what QGroundControl's mode menu sends)."""
+    gs, link, physics, onboards, peer = _flying("paper-obstacles")
+    try:
+        _send(peer, gs, peer.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+        _send(peer, gs, peer.mav.command_long_encode(
+            3, contract.COMP_AUTOPILOT, mavlink.MAV_CMD_DO_SET_MODE, 0,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *mode, 0, 0, 0, 0))
+        _pump_until(gs, lambda: _answers(physics), "the mode change was not answered")
+        assert _answers(physics)[-1].result == mavlink.MAV_RESULT_ACCEPTED
+        if mode == (4, 6):
+            assert gs.landing_since is not None
+        else:
+            assert gs.return_goal_ne_m is not None and gs.paused  # braking before it returns
+    finally:
+        for ear in [physics, *onboards.values()]:
+            ear.sock.close()
+        peer.close()
+        link.close()
