@@ -25,7 +25,9 @@ ArduPilot's usual telemetry rates on a GCS link are of this order): HEARTBEAT 1 
 settable), SYS_STATUS 1, GLOBAL_POSITION_INT 10, GPS_RAW_INT 5, ATTITUDE 10,
 VFR_HUD 4, EXTENDED_SYS_STATE 1, HOME_POSITION 1 (at 0.5 Hz MAVSDK 4.1 let its
 is_home_position_ok drop between two), GPS_GLOBAL_ORIGIN 0.2, BATTERY_STATUS 1.
-LOCAL_POSITION_NED and ATTITUDE_QUATERNION go at the telemetry rate (50 Hz) as before. Lat/lon
+LOCAL_POSITION_NED and ATTITUDE_QUATERNION go at the telemetry rate (50 Hz) as before. The
+payload system (100, HEARTBEAT MAV_TYPE_GENERIC) reports GLOBAL_POSITION_INT too, at 10 Hz
+(``payload_position``): on a map, the load hangs under its formation. Lat/lon
 come from the mission's origin (``common.geodetic``); GPS_RAW_INT is the truth as a 3D fix
 (HDOP 0.8, 12 satellites). No sockets, no I/O.
 """
@@ -150,6 +152,18 @@ def heartbeat(mav, phase: VehiclePhase):
         mavlink.MAV_MODE_FLAG_SAFETY_ARMED if phase.armed else 0)
     return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
                                 phase.custom_mode, phase.system_status)
+
+
+def payload_position(mav, t_s: float, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray,
+                     origin: GeodeticOrigin):
+    """The payload system's (100) GLOBAL_POSITION_INT, so that a ground station's map draws
+    the load under its formation: relative altitude above the mission's origin, heading
+    unknown (UINT16_MAX: a point mass has none)."""
+    p, v = position_ned_m, velocity_ned_m_s
+    lat, lon, alt = origin.to_geodetic(p)
+    return mav.global_position_int_encode(_ms(t_s), int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                          int(round(alt * 1e3)), int(round(-p[2] * 1e3)),
+                                          _cm(v[0]), _cm(v[1]), _cm(v[2]), 65535)
 
 
 @functools.lru_cache(maxsize=1024)

@@ -80,6 +80,7 @@ class PhysicsNode:
         self.origin = origin or GeodeticOrigin()
         self.batteries = Batteries(battery or BatteryParams(), world.config.n_uavs)
         self.report_rates = [vehicle_report.ReportRates() for _ in range(world.config.n_uavs)]
+        self.payload_rates = vehicle_report.ReportRates()  # its GLOBAL_POSITION_INT only
         self._reports_due_s = -math.inf  # the earliest of their next reports (wall clock)
         home = world.uav_views()[0].copy()
         home[:, 2] = 0.0  # started in the air: home is the ground below the start
@@ -365,7 +366,12 @@ class PhysicsNode:
             for name in due:
                 link.queue(vehicle_report.encode(link.mav, name, sample, phase, self.origin,
                                                  self.home_ned_m[i]), self.gcs)
-        self._reports_due_s = min(r.next_s for r in self.report_rates)
+        if "GLOBAL_POSITION_INT" in self.payload_rates.due(now):  # the load on the map
+            link.mav.srcSystem, link.mav.srcComponent = contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT
+            link.queue(vehicle_report.payload_position(
+                link.mav, s.time_s, s.payload_position_ned_m, s.payload_velocity_ned_m_s,
+                self.origin), self.gcs)
+        self._reports_due_s = min(r.next_s for r in (*self.report_rates, self.payload_rates))
 
     def _receive(self, timeout_s: float) -> None:
         if self.standin is not None:

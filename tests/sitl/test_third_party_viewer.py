@@ -1,7 +1,7 @@
 """An independent MAVLink ground station (MAVProxy, headless) attached to the GCS port sees the
 whole fleet and the payload, at the positions the run recorded (issue 5, item 3), and each UAV
-on the map (GLOBAL_POSITION_INT through the mission's origin; issue 14), every source's stream
-gap-free in the tlog MAVProxy writes of what it received."""
+and the payload on the map (GLOBAL_POSITION_INT through the mission's origin; issue 14), every
+source's stream gap-free in the tlog MAVProxy writes of what it received."""
 
 from __future__ import annotations
 
@@ -111,7 +111,7 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
         # map (GLOBAL_POSITION_INT, issue 14)
         reports = _ask_each(mavproxy, lines, (1, 2, 3, 4, 100), "LOCAL_POSITION_NED", LINE,
                             deadline)
-        on_map = _ask_each(mavproxy, lines, (1, 2, 3, 4), "GLOBAL_POSITION_INT", GLOBAL,
+        on_map = _ask_each(mavproxy, lines, (1, 2, 3, 4, 100), "GLOBAL_POSITION_INT", GLOBAL,
                            deadline)
         fleet.communicate(timeout=FLIGHT_S)
         assert fleet.returncode == 0
@@ -147,4 +147,6 @@ def test_mavproxy_sees_every_vehicle_and_the_payload(tmp_path: Path):
             k = np.nonzero(t_ms == int(ms))[0]
             assert k.size == 1, (sysid, ms)
             ned = origin.to_ned(int(lat) * 1e-7, int(lon) * 1e-7, int(alt) * 1e-3)
-            np.testing.assert_allclose(ned, ts["uav_position_ned_m"][k[0], sysid - 1], atol=0.05)
+            rec = (ts["payload_position_ned_m"][k[0]] if sysid == 100  # the load, too
+                   else ts["uav_position_ned_m"][k[0], sysid - 1])
+            np.testing.assert_allclose(ned, rec, atol=0.05)
