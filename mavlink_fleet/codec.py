@@ -11,8 +11,9 @@ apart (tests/sitl/test_mavlink_codec.py checks every byte against pymavlink, bot
 
 Frame (MAVLink 2, unsigned): 0xFD, payload length, incompat flags 0, compat flags 0, seq, system,
 component, message id (24 bit LE), payload with trailing zero bytes trimmed, CRC-16/MCRF4XX over
-everything after the magic byte plus the message's CRC extra. Anything else in a datagram
-(another message, MAVLink 1, signing, a bad CRC, a truncated frame) makes ``parse_datagram``
+everything after the magic byte plus the message's CRC extra. A well-formed MAVLink 2 frame of
+another message is handed to pymavlink on its own; anything else in a datagram (MAVLink 1,
+signing, a bad CRC, a truncated frame, a frame pymavlink refuses) makes ``parse_datagram``
 return None, and the caller uses pymavlink for that datagram: the fast path only ever decodes
 what it fully understands.
 """
@@ -45,7 +46,9 @@ HEADER_LEN = HEADER.size  # 10
 CRC = struct.Struct("<H")
 
 FAST_MESSAGES = ("ODOMETRY", "HIL_ACTUATOR_CONTROLS", "LOCAL_POSITION_NED",
-                 "ATTITUDE_QUATERNION", "NAMED_VALUE_FLOAT")
+                 "ATTITUDE_QUATERNION", "NAMED_VALUE_FLOAT",
+                 # a vehicle's frequent reports to ground stations (mavlink_fleet.vehicle_report)
+                 "GLOBAL_POSITION_INT", "ATTITUDE", "GPS_RAW_INT", "VFR_HUD")
 
 
 class Layout:
@@ -192,8 +195,11 @@ class Outgoing:
 
 
 def parse_datagram(data: bytes) -> list | None:
-    """Every message of a datagram made only of unsigned MAVLink 2 frames of FAST_MESSAGES with
-    good CRCs, or None when anything in it is otherwise (the caller then uses pymavlink)."""
+    """Every message of a datagram made only of unsigned MAVLink 2 frames with good CRCs: those
+    of FAST_MESSAGES unpacked here, any other one by pymavlink alone (a vehicle's reports ride
+    in its step's telemetry datagram: one of them sent all 40-odd frames of a 16-UAV step to
+    pymavlink). None when anything in it is otherwise (the caller then uses pymavlink on the
+    whole datagram, robustly)."""
     out = []
     pos, n = 0, len(data)
     while pos < n:
@@ -201,9 +207,19 @@ def parse_datagram(data: bytes) -> list | None:
             return None
         plen = data[pos + 1]
         end = pos + HEADER_LEN + plen + 2
-        lay = _BY_ID.get(data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16)
-        if lay is None or end > n:
+        if end > n:
             return None
+        lay = _BY_ID.get(data[pos + 7] | data[pos + 8] << 8 | data[pos + 9] << 16)
+        if lay is None:  # another message: pymavlink, on this frame only
+            try:
+                one = mavlink.MAVLink(None).parse_buffer(data[pos:end])
+            except mavlink.MAVError:
+                return None
+            if not one or len(one) != 1 or one[0].get_type() == "BAD_DATA":
+                return None
+            out.append(one[0])
+            pos = end
+            continue
         frame = data[pos:end]
         body = frame[HEADER_LEN:HEADER_LEN + plen]
         if CRC.unpack_from(frame, HEADER_LEN + plen)[0] != lay.crc(frame[1:HEADER_LEN], body):

@@ -42,6 +42,7 @@ import numpy as np
 
 from common.frames import euler_from_quat
 from common.geodetic import GeodeticOrigin
+from mavlink_fleet.codec import Outgoing
 from mavlink_fleet.contract import mavlink
 
 PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 4, 6
@@ -107,9 +108,15 @@ class ReportRates:
     """Per message name, the interval between reports (s; inf: off), as SET_MESSAGE_INTERVAL
     sets it (interval_us: -1 off, 0 the default, else microseconds; at most MAX_RATE_HZ)."""
 
-    def __init__(self) -> None:
+    def __init__(self, phase_frac: float = 0.0) -> None:
+        """``phase_frac`` in [0, 1): each report's grid starts that fraction of its interval
+        after the first call (the physics staggers its vehicles by i / M, so that a fleet's
+        1 Hz reports are not all due in one telemetry instant: at M = 32 such a pass took
+        tens of ms)."""
         self.interval_s = {name: 1.0 / hz for name, hz in DEFAULT_RATES_HZ.items()}
-        self._next_s = dict.fromkeys(self.interval_s, -math.inf)
+        self.phase_frac = float(phase_frac)
+        # None: not started (its grid begins at the first call); -inf: due at once
+        self._next_s: dict[str, float | None] = dict.fromkeys(self.interval_s, None)
 
     def set_interval(self, msg_id: int, interval_us: float) -> int:
         """A MAV_RESULT for SET_MESSAGE_INTERVAL(msg_id, interval_us)."""
@@ -131,13 +138,17 @@ class ReportRates:
 
     @property
     def next_s(self) -> float:
-        """When the next report is due (-inf: at once)."""
-        return min(self._next_s.values(), default=math.inf)
+        """When the next report is due (-inf: at once, or at the first call)."""
+        return min((-math.inf if t is None else t for t in self._next_s.values()),
+                   default=math.inf)
 
     def due(self, t_s: float) -> list[str]:
         """The messages due at t_s (each then not again before its interval)."""
         out = []
         for name, every in self.interval_s.items():
+            if self._next_s[name] is None:  # its grid starts now, shifted by the phase
+                self._next_s[name] = t_s + self.phase_frac * every if math.isfinite(every) \
+                    else -math.inf
             if math.isfinite(every) and t_s >= self._next_s[name]:
                 out.append(name)
                 # on a grid of the interval from the first report: no drift with the step
@@ -161,9 +172,9 @@ def payload_position(mav, t_s: float, position_ned_m: np.ndarray, velocity_ned_m
     unknown (UINT16_MAX: a point mass has none)."""
     p, v = position_ned_m, velocity_ned_m_s
     lat, lon, alt = origin.to_geodetic(p)
-    return mav.global_position_int_encode(_ms(t_s), int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                          int(round(alt * 1e3)), int(round(-p[2] * 1e3)),
-                                          _cm(v[0]), _cm(v[1]), _cm(v[2]), 65535)
+    return Outgoing("GLOBAL_POSITION_INT", _ms(t_s), int(round(lat * 1e7)),
+                    int(round(lon * 1e7)), int(round(alt * 1e3)), int(round(-p[2] * 1e3)),
+                    _cm(v[0]), _cm(v[1]), _cm(v[2]), 65535)
 
 
 @functools.lru_cache(maxsize=1024)
@@ -214,20 +225,23 @@ def encode(mav, name: str, s: VehicleSample, phase: VehiclePhase, origin: Geodet
         cog = (math.degrees(math.atan2(v[1], v[0])) % 360.0) if speed > 0.05 else 0.0
         if name == "GLOBAL_POSITION_INT":
             yaw = float(euler_from_quat(s.quat_wxyz)[2])
-            return mav.global_position_int_encode(
+            return Outgoing(
+                "GLOBAL_POSITION_INT",
                 t_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
                 # above home: home_ned_m's down minus ours (the Earth's curvature, 1.6 mm at
                 # 140 m from the origin, left out)
                 int(round((home_ned_m[2] - p[2]) * 1e3)), _cm(v[0]), _cm(v[1]), _cm(v[2]),
                 int(round(math.degrees(yaw) % 360.0 * 100)) % 36000)
-        return mav.gps_raw_int_encode(
-            int(round(s.time_s * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)),
-            int(round(lon * 1e7)), int(round(alt * 1e3)), 80, 80, int(round(speed * 100)),
-            int(round(cog * 100)) % 36000, 12)
+        return Outgoing(
+            "GPS_RAW_INT", int(round(s.time_s * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX,
+            int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)), 80, 80,
+            int(round(speed * 100)), int(round(cog * 100)) % 36000, 12,
+            0, 0, 0, 0, 0, 0)  # the extensions unknown (0), as pymavlink's defaults
     if name == "ATTITUDE":
         roll, pitch, yaw = (float(x) for x in euler_from_quat(s.quat_wxyz))
         w = s.rate_frd_rad_s
-        return mav.attitude_encode(t_ms, roll, pitch, yaw, float(w[0]), float(w[1]), float(w[2]))
+        return Outgoing("ATTITUDE", t_ms, roll, pitch, yaw, float(w[0]), float(w[1]),
+                        float(w[2]))
     if name == "SYS_STATUS":
         return mav.sys_status_encode(SENSORS, SENSORS, SENSORS, 0, _mv(s.battery_voltage_v),
                                      int(round(s.battery_current_a * 100)),
@@ -242,8 +256,8 @@ def encode(mav, name: str, s: VehicleSample, phase: VehiclePhase, origin: Geodet
         alt = (s.geodetic or origin.to_geodetic(p))[2]
         yaw = math.degrees(float(euler_from_quat(s.quat_wxyz)[2])) % 360.0
         ground = math.hypot(v[0], v[1])
-        return mav.vfr_hud_encode(ground, ground, int(round(yaw)) % 360,
-                                  int(round(100 * s.throttle_frac)), alt, -float(v[2]))
+        return Outgoing("VFR_HUD", ground, ground, int(round(yaw)) % 360,
+                        int(round(100 * s.throttle_frac)), float(alt), -float(v[2]))
     if name == "EXTENDED_SYS_STATE":
         return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, phase.landed_state)
     if name == "HOME_POSITION":

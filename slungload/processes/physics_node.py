@@ -79,7 +79,8 @@ class PhysicsNode:
         # where it is on the map, its mode, its battery, at rates SET_MESSAGE_INTERVAL may set
         self.origin = origin or GeodeticOrigin()
         self.batteries = Batteries(battery or BatteryParams(), world.config.n_uavs)
-        self.report_rates = [vehicle_report.ReportRates() for _ in range(world.config.n_uavs)]
+        self.report_rates = [vehicle_report.ReportRates(i / world.config.n_uavs)
+                             for i in range(world.config.n_uavs)]
         self.payload_rates = vehicle_report.ReportRates()  # its GLOBAL_POSITION_INT only
         self._reports_due_s = -math.inf  # the earliest of their next reports (wall clock)
         home = world.uav_views()[0].copy()

@@ -77,6 +77,22 @@ def test_rates_follow_set_message_interval():
     assert rates.set_interval(math.inf, 1e5) == mavlink.MAV_RESULT_UNSUPPORTED
 
 
+def test_a_fleets_reports_are_staggered_over_each_interval():
+    """Vehicle i of M starts its grids i / M of each interval late: a 1 Hz report of 16 UAVs
+    is due for one UAV per 1/16 s, not for all 16 in one telemetry instant; each still goes
+    at its rate."""
+    m = 16
+    fleet = [vr.ReportRates(i / m) for i in range(m)]
+    per_instant = []
+    counts = [0] * m
+    for k in range(200):  # 4 s of 50 Hz telemetry instants
+        due = [("SYS_STATUS" in r.due(k * 0.02)) for r in fleet]
+        per_instant.append(sum(due))
+        counts = [c + d for c, d in zip(counts, due, strict=True)]
+    assert max(per_instant) <= 2
+    assert all(c in (4, 5) for c in counts), counts  # 1 Hz each over 4 s
+
+
 def test_reports_decode_to_the_vehicle_state():
     origin = GeodeticOrigin()
     mav = mavlink.MAVLink(None, srcSystem=2, srcComponent=1)

@@ -136,7 +136,7 @@ def test_mavsdk_sees_maps_and_commands_the_fleet(tmp_path):
             Action(uav1).set_current_speed(3.0)  # DO_CHANGE_SPEED: the planner sets the pace
         refused_in_s = time.monotonic() - t0
 
-        while math.hypot(tel1.velocity_ned().north_m_s, tel1.velocity_ned().east_m_s) < 1.0:
+        while math.hypot(tel1.velocity_ned().north_m_s, tel1.velocity_ned().east_m_s) < 1.5:
             assert time.monotonic() < deadline and proc.poll() is None, "UAV 1 never sped up"
             time.sleep(0.1)  # under way: the hold has something to stop
         Action(uav1).hold()  # raises unless accepted

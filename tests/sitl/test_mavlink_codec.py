@@ -18,6 +18,9 @@ from mavlink_fleet.contract import mavlink  # noqa: E402
 
 f32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
 u8 = st.integers(0, 255)
+u16 = st.integers(0, 2**16 - 1)
+i16 = st.integers(-2**15, 2**15 - 1)
+i32 = st.integers(-2**31, 2**31 - 1)
 u32 = st.integers(0, 2**32 - 1)
 u64 = st.integers(0, 2**64 - 1)
 source = st.tuples(st.integers(1, 255), st.integers(0, 255), st.integers(0, 255))
@@ -33,6 +36,11 @@ ARGS = {
     "LOCAL_POSITION_NED": st.tuples(u32, f32, f32, f32, f32, f32, f32),
     "ATTITUDE_QUATERNION": st.tuples(u32, *[f32] * 7, st.lists(f32, min_size=4, max_size=4)),
     "NAMED_VALUE_FLOAT": st.tuples(u32, name10.map(str.encode), f32),
+    "GLOBAL_POSITION_INT": st.tuples(u32, i32, i32, i32, i32, i16, i16, i16, u16),
+    "ATTITUDE": st.tuples(u32, *[f32] * 6),
+    "GPS_RAW_INT": st.tuples(u64, u8, i32, i32, i32, u16, u16, u16, u16, u8,
+                             i32, u32, u32, u32, u32, u16),  # extensions included
+    "VFR_HUD": st.tuples(f32, f32, i16, u16, f32, f32),
 }
 
 
@@ -90,12 +98,20 @@ def test_what_the_fast_path_does_not_understand_is_left_to_pymavlink():
     good = contract.actuators(mav, 1.0, np.full(4, 0.5)).pack(mav)
     other = mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav)  # not a per-step message
     bad_crc = good[:-1] + bytes([good[-1] ^ 0xFF])
+    other_bad_crc = other[:-1] + bytes([other[-1] ^ 0xFF])
     v1 = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
     v1 = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(v1, force_mavlink1=True)
-    for data in (other, good + other, bad_crc, good[:-3], v1, b"", good[:5]):
+    for data in (bad_crc, good[:-3], v1, b"", good[:5], good + other_bad_crc, other[:-2],
+                 good + v1):
         if data:
             assert mc.parse_datagram(data) is None, data
     assert mc.parse_datagram(good)[0].controls[:4] == [0.5] * 4
+    # a well-formed frame of another message: that frame by pymavlink, the rest here, in order
+    msgs = mc.parse_datagram(good + other + good)
+    assert [m.get_type() for m in msgs] == ["HIL_ACTUATOR_CONTROLS", "HEARTBEAT",
+                                            "HIL_ACTUATOR_CONTROLS"]
+    assert msgs[1].autopilot == 8 and msgs[1].get_msgbuf() == other
+    assert mc.parse_datagram(other)[0].system_status == 4
 
 
 def test_a_signing_link_gets_pymavlinks_signed_packet_not_an_unsigned_one():
@@ -162,7 +178,8 @@ def test_the_layouts_are_pymavlinks():
     """The payload sizes are the MAVLink specification's (common.xml, extensions included)."""
     sizes = {name: mc.LAYOUTS[name].struct.size for name in mc.FAST_MESSAGES}
     assert sizes == {"ODOMETRY": 233, "HIL_ACTUATOR_CONTROLS": 81, "LOCAL_POSITION_NED": 28,
-                     "ATTITUDE_QUATERNION": 48, "NAMED_VALUE_FLOAT": 18}
+                     "ATTITUDE_QUATERNION": 48, "NAMED_VALUE_FLOAT": 18,
+                     "GLOBAL_POSITION_INT": 28, "ATTITUDE": 28, "GPS_RAW_INT": 52, "VFR_HUD": 20}
 
 
 @settings(max_examples=300, deadline=None)
@@ -173,7 +190,7 @@ def test_garbage_never_raises_and_never_costs_the_next_datagram(junk):
     datagram after it: a heartbeat (pymavlink's path) and a telemetry sample (the fast path)."""
     got = mc.parse_datagram(junk)
     if got is not None:
-        assert all(m.get_type() in mc.FAST_MESSAGES for m in got)
+        assert all(m.get_type() != "BAD_DATA" for m in got)  # whole, checksummed frames
         assert sum(len(m.get_msgbuf()) for m in got) == len(junk)
     rx = transport.Link(0, src_system=255, src_component=190)
     tx = transport.Link(0, src_system=7, src_component=1)
