@@ -10,6 +10,7 @@ answers UNSUPPORTED)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import time
@@ -45,7 +46,10 @@ class _Ear:
             self.heard += mavlink.MAVLink(None).parse_buffer(data) or []
 
 
+@contextlib.contextmanager
 def _flying(mission_name: str):
+    """A ground station flying ``mission_name`` with every onboard started: (it, the physics'
+    ear, the onboards' ears, a peer ground station's Link); every socket closed after."""
     link = transport.Link(0, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS)
     gs = GroundStation(load_mission(mission_name), link)
     physics, onboards = _Ear(), {i: _Ear() for i in range(1, gs.m + 1)}
@@ -54,7 +58,13 @@ def _flying(mission_name: str):
         gs.onboard[i] = ear.addr
     gs.flying, gs.started = True, set(onboards)
     peer = transport.Link(0, src_system=245, src_component=190)
-    return gs, link, physics, onboards, peer
+    try:
+        yield gs, physics, onboards, peer
+    finally:
+        for ear in [physics, *onboards.values()]:
+            ear.sock.close()
+        peer.close()
+        link.close()
 
 
 def _pump_until(gs, cond, what: str) -> None:
@@ -79,8 +89,7 @@ def _answers(ear: _Ear) -> list:
 
 
 def test_a_peers_land_lands_the_fleet_and_ends_the_mission():
-    gs, link, physics, onboards, peer = _flying("paper-obstacles")
-    try:
+    with _flying("paper-obstacles") as (gs, physics, onboards, peer):
         # no MAV_TYPE_GCS heartbeat yet: denied, nothing else happens
         _send(peer, gs, _land(peer, 2))
         _pump_until(gs, lambda: _answers(physics), "the first land was not answered")
@@ -116,18 +125,12 @@ def test_a_peers_land_lands_the_fleet_and_ends_the_mission():
         gs._latest_alt_m[3] = land_alt + 0.08
         gs._landing()
         assert gs.over and gs._ended_by() == "landed (a ground station's command)"
-    finally:
-        for ear in [physics, *onboards.values()]:
-            ear.sock.close()
-        peer.close()
-        link.close()
 
 
 def test_return_to_launch_on_a_trajectory_mission_goes_on_to_the_vehicle():
     """klausen-circle has no planner to fly another route: the ground station does not take
     the RTL; routed to vehicle 1's autopilot (the physics), which answers it itself."""
-    gs, link, physics, onboards, peer = _flying("klausen-circle")
-    try:
+    with _flying("klausen-circle") as (gs, physics, onboards, peer):
         _send(peer, gs, peer.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
                                                   mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4))
         _send(peer, gs, peer.mav.command_long_encode(
@@ -137,18 +140,12 @@ def test_return_to_launch_on_a_trajectory_mission_goes_on_to_the_vehicle():
                                     for m in physics.read()), "the RTL was not routed on")
         assert gs.return_goal_ne_m is None and gs.fleet_mode() == vehicle_report.MODE_OFFBOARD
         assert not _answers(physics)  # no answer of the ground station's own
-    finally:
-        for ear in [physics, *onboards.values()]:
-            ear.sock.close()
-        peer.close()
-        link.close()
 
 
 @pytest.mark.parametrize("mode", [(4, 6), (4, 5)])
 def test_px4_land_and_return_modes_are_the_fleet_commands(mode):
     """DO_SET_MODE to PX4's AUTO/LAND or AUTO/RTL (what QGroundControl's mode menu sends)."""
-    gs, link, physics, onboards, peer = _flying("paper-obstacles")
-    try:
+    with _flying("paper-obstacles") as (gs, physics, onboards, peer):
         _send(peer, gs, peer.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
                                                   mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4))
         _send(peer, gs, peer.mav.command_long_encode(
@@ -160,8 +157,3 @@ def test_px4_land_and_return_modes_are_the_fleet_commands(mode):
             assert gs.landing_since is not None
         else:
             assert gs.return_goal_ne_m is not None and gs.paused  # braking before it returns
-    finally:
-        for ear in [physics, *onboards.values()]:
-            ear.sock.close()
-        peer.close()
-        link.close()
