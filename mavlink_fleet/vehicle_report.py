@@ -64,6 +64,7 @@ DEFAULT_RATES_HZ = {
     "ATTITUDE": 10.0, "VFR_HUD": 4.0, "EXTENDED_SYS_STATE": 1.0, "HOME_POSITION": 1.0,
     "GPS_GLOBAL_ORIGIN": 0.2, "BATTERY_STATUS": 1.0,
 }
+STAGGER_MIN_S = 0.5  # reports this slow or slower are staggered across a fleet (ReportRates)
 MAX_RATE_HZ = 50.0  # at most the telemetry rate: the physics reports at its telemetry instants
 
 # the sensors a simulated vehicle has, all present, enabled and healthy (it is a simulation);
@@ -109,10 +110,12 @@ class ReportRates:
     sets it (interval_us: -1 off, 0 the default, else microseconds; at most MAX_RATE_HZ)."""
 
     def __init__(self, phase_frac: float = 0.0) -> None:
-        """``phase_frac`` in [0, 1): each report's grid starts that fraction of its interval
-        after the first call (the physics staggers its vehicles by i / M, so that a fleet's
-        1 Hz reports are not all due in one telemetry instant: at M = 32 such a pass took
-        tens of ms)."""
+        """``phase_frac`` in [0, 1): each slow report's grid (an interval of STAGGER_MIN_S or
+        more) starts that fraction of its interval after the first call (the physics staggers
+        its vehicles by i / M, so that a fleet's 1 Hz reports are not all due in one telemetry
+        instant: at M = 32 such a pass took tens of ms). The fast ones stay aligned across
+        the fleet: their instants share one lat/lon conversion of every vehicle (staggered,
+        a conversion was due at every telemetry instant)."""
         self.interval_s = {name: 1.0 / hz for name, hz in DEFAULT_RATES_HZ.items()}
         self.phase_frac = float(phase_frac)
         # None: not started (its grid begins at the first call); -inf: due at once
@@ -147,8 +150,8 @@ class ReportRates:
         out = []
         for name, every in self.interval_s.items():
             if self._next_s[name] is None:  # its grid starts now, shifted by the phase
-                self._next_s[name] = t_s + self.phase_frac * every if math.isfinite(every) \
-                    else -math.inf
+                phase = self.phase_frac * every if every >= STAGGER_MIN_S else 0.0
+                self._next_s[name] = t_s + phase if math.isfinite(every) else -math.inf
             if math.isfinite(every) and t_s >= self._next_s[name]:
                 out.append(name)
                 # on a grid of the interval from the first report: no drift with the step

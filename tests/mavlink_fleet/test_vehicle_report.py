@@ -91,6 +91,11 @@ def test_a_fleets_reports_are_staggered_over_each_interval():
         counts = [c + d for c, d in zip(counts, due, strict=True)]
     assert max(per_instant) <= 2
     assert all(c in (4, 5) for c in counts), counts  # 1 Hz each over 4 s
+    # the fast ones stay aligned: GLOBAL_POSITION_INT of all 16 at the same 10 Hz instants
+    fleet = [vr.ReportRates(i / m) for i in range(m)]
+    per_instant = [sum("GLOBAL_POSITION_INT" in r.due(k * 0.02) for r in fleet)
+                   for k in range(100)]  # 2 s
+    assert set(per_instant) == {0, m} and per_instant.count(m) == 20
 
 
 def test_reports_decode_to_the_vehicle_state():
