@@ -169,12 +169,12 @@ def heartbeat(mav, phase: VehiclePhase):
 
 
 def payload_position(mav, t_s: float, position_ned_m: np.ndarray, velocity_ned_m_s: np.ndarray,
-                     origin: GeodeticOrigin):
+                     geodetic: tuple[float, float, float]):
     """The payload system's (100) GLOBAL_POSITION_INT, so that a ground station's map draws
-    the load under its formation: relative altitude above the mission's origin, heading
-    unknown (UINT16_MAX: a point mass has none)."""
+    the load under its formation: ``geodetic`` its (lat deg, lon deg, alt m AMSL), relative
+    altitude above the mission's origin, heading unknown (UINT16_MAX: a point mass has none)."""
     p, v = position_ned_m, velocity_ned_m_s
-    lat, lon, alt = origin.to_geodetic(p)
+    lat, lon, alt = geodetic
     return Outgoing("GLOBAL_POSITION_INT", _ms(t_s), int(round(lat * 1e7)),
                     int(round(lon * 1e7)), int(round(alt * 1e3)), int(round(-p[2] * 1e3)),
                     _cm(v[0]), _cm(v[1]), _cm(v[2]), 65535)

@@ -182,7 +182,6 @@ class GroundStation:
         self.return_goal_ne_m: np.ndarray | None = None
         self.landing_since: float | None = None  # simulated s of a land command (or an RTL's end)
         self.landed_reason: str | None = None
-        self._latest_alt_m: dict[int, float] = {}  # each UAV's newest altitude (m, up)
         self._retargeted = False  # the reference planned to return_goal_ne_m
         self._brake_until_s = -math.inf  # the fleet holds until then (simulated s) to return
         self._mode_said: int | None = None  # the fleet mode last said to the physics
@@ -214,7 +213,9 @@ class GroundStation:
         self.final_reason: str | None = None
         self.final_state: str | None = None
         self._last_status = 0.0
-        self._latest_uav: dict[int, np.ndarray] = {}
+        self._latest_uav: dict[int, np.ndarray] = {}  # each UAV's newest NED position (m)
+        self._land_acked: set[int] = set()  # onboards that acknowledged NAV_LAND
+        self._land_sent = -1.0  # wall clock of the last NAV_LAND round
         # payload samples heard before the start, in arrival order: the clock may pass
         # instant 0 (and more) during the ARM / MISSION_START handshake, and each instant is
         # then sampled by the first of these at or after it, as it would have been live
@@ -361,8 +362,7 @@ class GroundStation:
             # sequence counter) on every receiver; the answer comes back to be forwarded
             self.link.send(contract.vehicle_answer(mav, command, result, target, peer),
                            self.physics_addr)
-        self._say_fleet_mode()
-        return True
+        return True  # (the new mode goes to the physics after this poll: ``_pump``)
 
     def _answer_peer(self, msg) -> None:
         """A command to the ground station itself: answered (it takes none of a peer's yet)."""
@@ -396,8 +396,7 @@ class GroundStation:
             case events.VehiclePosition(uav=i, time_ms=t_ms, position_ned_m=p):
                 p = np.array(p)
                 self.rec.vehicle_position(i - 1, t_ms, p)
-                self._latest_uav[i - 1] = p[:2]
-                self._latest_alt_m[i - 1] = -float(p[2])
+                self._latest_uav[i - 1] = p
             case events.VehicleAttitude(uav=i, time_ms=t_ms, quat_wxyz=q):
                 self.rec.vehicle_attitude(i - 1, t_ms, np.array(q))
             case events.WireTension(wire=i, time_ms=t_ms, tension_n=value):
@@ -546,8 +545,6 @@ class GroundStation:
         if self.landing_since is not None:
             return
         self.landing_since = self.sim_time_s
-        self._land_acked: set[int] = set()
-        self._land_sent = -1.0
         self.events.write("mission_landing", sim_s=self.sim_time_s, by=by)
         log(f"landing at t = {self.sim_time_s - self.t0:.1f} s ({by}): every UAV descends "
             f"where it is to {self.mission.failsafe.land_altitude_m:g} m")
@@ -564,8 +561,8 @@ class GroundStation:
             for i in self.started - self._land_acked:
                 self._command(i, mavlink.MAV_CMD_NAV_LAND)
         fs = self.mission.failsafe
-        alts = [self._latest_alt_m.get(i) for i in range(self.m)]
-        down = all(a is not None and a <= fs.land_altitude_m + LANDED_M for a in alts)
+        down = all(i in self._latest_uav and -self._latest_uav[i][2] <= fs.land_altitude_m
+                   + LANDED_M for i in range(self.m))
         descent_s = (self.mission.flight.altitude_m - fs.land_altitude_m) / fs.land_speed_m_s
         if down or self.sim_time_s - self.landing_since > descent_s + LANDING_SPARE_S:
             self.landed_reason = ("landed" if down else
@@ -921,7 +918,7 @@ class GroundStation:
         self._next_k += 1
         ref = self.source.at(k)
         self.outer.record(t - self.t0, p[:2], ref,
-                          np.array([self._latest_uav.get(i, np.full(2, np.nan))
+                          np.array([self._latest_uav.get(i, np.full(3, np.nan))[:2]
                                     for i in range(self.m)]))
         if self.judge.over(k, k * self.mission.mpc.dt_s, p[:2]):
             if self.return_goal_ne_m is not None and self.judge.finished:

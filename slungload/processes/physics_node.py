@@ -354,25 +354,33 @@ class PhysicsNode:
         if now < self._reports_due_s:  # most telemetry instants: nothing due, nothing to do
             return
         link = self.link
-        geo = None  # every vehicle's lat/lon/alt, converted once if any report needs them
+        payload_due = "GLOBAL_POSITION_INT" in self.payload_rates.due(now)
+        geo = None  # every vehicle's and the payload's lat/lon/alt: one conversion if needed
+        if payload_due:
+            geo = self._geodetic(s)
         for i in range(self.m):
             due = self.report_rates[i].due(now)
             if not due:
                 continue
             if geo is None and not GEODETIC_FREE.issuperset(due):
-                geo = self.origin.to_geodetic_many(s.uav_position_ned_m)
+                geo = self._geodetic(s)
             sample = self._sample(i, s, None if geo is None else tuple(geo[i]))
             phase = self._phase(i, s.uav_position_ned_m[i])
             link.mav.srcSystem, link.mav.srcComponent = i + 1, contract.COMP_AUTOPILOT
             for name in due:
                 link.queue(vehicle_report.encode(link.mav, name, sample, phase, self.origin,
                                                  self.home_ned_m[i]), self.gcs)
-        if "GLOBAL_POSITION_INT" in self.payload_rates.due(now):  # the load on the map
+        if payload_due:  # the load on the map (the last row of the conversion)
             link.mav.srcSystem, link.mav.srcComponent = contract.SYS_PAYLOAD, contract.COMP_AUTOPILOT
             link.queue(vehicle_report.payload_position(
                 link.mav, s.time_s, s.payload_position_ned_m, s.payload_velocity_ned_m_s,
-                self.origin), self.gcs)
+                tuple(geo[self.m])), self.gcs)
         self._reports_due_s = min(r.next_s for r in (*self.report_rates, self.payload_rates))
+
+    def _geodetic(self, s) -> np.ndarray:
+        """(M + 1, 3) lat/lon/alt of every vehicle, then the payload: one pymap3d call."""
+        return self.origin.to_geodetic_many(
+            np.vstack([s.uav_position_ned_m, s.payload_position_ned_m]))
 
     def _receive(self, timeout_s: float) -> None:
         if self.standin is not None:

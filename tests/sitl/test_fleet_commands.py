@@ -15,6 +15,7 @@ import os
 import socket
 import time
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -119,10 +120,11 @@ def test_a_peers_land_lands_the_fleet_and_ends_the_mission():
                        for ear in onboards.values() for m in ear.heard)
         # the mission ends once every UAV is down, not before
         land_alt = gs.mission.failsafe.land_altitude_m
-        gs._latest_alt_m = {0: land_alt, 1: land_alt + 0.05, 2: land_alt, 3: land_alt + 2.0}
+        gs._latest_uav = {i: np.array([5.0, 5.0, -alt]) for i, alt in enumerate(
+            (land_alt, land_alt + 0.05, land_alt, land_alt + 2.0))}
         gs._landing()
         assert not gs.over
-        gs._latest_alt_m[3] = land_alt + 0.08
+        gs._latest_uav[3] = np.array([5.0, 5.0, -(land_alt + 0.08)])
         gs._landing()
         assert gs.over and gs._ended_by() == "landed (a ground station's command)"
 
