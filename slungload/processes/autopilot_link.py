@@ -91,7 +91,7 @@ class AutopilotLink:
                 self._start_phase()
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             self.custom_mode = msg.custom_mode
-        elif kind == "GPS_GLOBAL_ORIGIN":
+        elif kind == "GPS_GLOBAL_ORIGIN" and msg.get_srcComponent() == contract.COMP_AUTOPILOT:
             self._take_origin(vehicle_report.parse_gps_global_origin(msg))
         elif kind == "COMMAND_ACK" and self._pending and msg.command == self._pending[0]:
             self.acks.append((msg.command, msg.result))

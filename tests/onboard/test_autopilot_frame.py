@@ -41,9 +41,9 @@ class _Conn:
         self.mav = mavlink.MAVLink(self.wire, srcSystem=1, srcComponent=contract.COMP_ONBOARD)
 
 
-def _from_autopilot(msg):
-    """``msg`` as bytes from autopilot 1.1, parsed."""
-    ap = mavlink.MAVLink(None, srcSystem=1, srcComponent=contract.COMP_AUTOPILOT)
+def _from_autopilot(msg, component: int = contract.COMP_AUTOPILOT):
+    """``msg`` as bytes from autopilot 1.1 (or another component of system 1), parsed."""
+    ap = mavlink.MAVLink(None, srcSystem=1, srcComponent=component)
     return mavlink.MAVLink(None).parse_buffer(msg.pack(ap))[0]
 
 
@@ -79,6 +79,9 @@ def test_the_link_waits_for_the_ekf_origin_then_flies_in_the_mission_frame(flavo
     link.handle(_from_autopilot(bad), t)
     assert link.phase == "origin"
     ekf = GeodeticOrigin(*MISSION.to_geodetic(EKF_NED))
+    # the same origin from another component of the vehicle (a camera, a companion): not its EKF
+    link.handle(_from_autopilot(vehicle_report.gps_global_origin(conn.mav, ekf, t), 100), t)
+    assert link.phase == "origin"
     link.handle(_from_autopilot(vehicle_report.gps_global_origin(conn.mav, ekf, t)), t)
     assert link.phase != "origin"
     # its local position -> the mission's: p + the EKF origin's place (to the 1e-7 deg steps)
