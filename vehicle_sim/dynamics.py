@@ -13,15 +13,17 @@ position and velocity NED (6). Equations:
   Attitude: dq/dt = q (x) [0, Omega] / 2, the quaternion form of (4), renormalised every step.
 - Rotors: first-order lag dw_k/dt = (w_cmd_k - w_k) / tau_motor.
 - Payload: m_l a_l = m_l g e_z + drag + tau_l  (5).
-- Wires: Udwadia-Kalaba (8) via ``wires.unilateral_multipliers``.
+- Wires: Udwadia-Kalaba (8), only pulling: ``wires.wire_lcp``.
 
-Integrator: classical RK4 at the physics rate; after each step the quaternions are normalised and
-the taut wires are projected back to their length (positions by Gauss-Newton on
-(|L|^2 - d^2)/2 = 0, then stretching velocities L.Ldot > 0 removed by pulling impulses), both
-mass-weighted through the same matrix S as the multipliers. A taut wire that shortens, or whose
-tension would be negative, goes slack. For a wire that just became taut that velocity projection *is* the
-inelastic impulse of an inextensible wire: the impulses are equal and opposite along L, so the
-joined bodies' total momentum is conserved.
+Integrator: classical RK4 at the physics rate, then ``settle``: quaternions normalised; the taut
+wires projected back to their length together (Gauss-Newton on (|L|^2 - d^2)/2 = 0) and held at
+zero stretching rate together (both signs of the drift: stabilisation at position and velocity
+level, mass-weighted through the same S as the multipliers); which wires are slack is decided by
+complementarity, at acceleration level for the forces (a wire lets go when its tension would
+turn negative) and at velocity level for a wire that snaps taut (one inelastic impulse problem
+over every wire at its length: impulses only pull, nothing stretches afterwards, a wire left
+separating goes slack). Impulses are equal and opposite along each wire, so momentum is kept,
+and the projections are orthogonal in the kinetic-energy metric, so they never add energy.
 """
 
 from __future__ import annotations
@@ -46,7 +48,12 @@ from common.airframe import (
 )
 from common.frames import quat_to_rotation
 from vehicle_sim.atmosphere import air_at
-from vehicle_sim.wires import solve_wire_multipliers, unilateral_multipliers
+from vehicle_sim.wires import (
+    ROUNDING_REL,
+    solve_wire_multipliers,
+    stretch_residual,
+    wire_lcp,
+)
 
 UAV_STRIDE = 17
 OFF_POS, OFF_VEL, OFF_QUAT, OFF_RATE, OFF_ROTOR = 0, 3, 6, 10, 13
@@ -166,14 +173,46 @@ def derivative(
             + lvec[i, 1] * (ydot[b + 4] - ydot[lo + 4])
             + lvec[i, 2] * (ydot[b + 5] - ydot[lo + 5])
         )
-        active[i] = taut[i] and has_load
-    unilateral_multipliers(lvec, rhs, active, m_uav, m_load, mu)
+    if has_load:
+        # every taut wire pulling is the answer almost always: one solve; the complementarity
+        # problem (and its rounding scale) only when some wire would push
+        solve_wire_multipliers(lvec, rhs, taut, m_uav, m_load, mu)
+        pushing = False
+        for i in range(n):
+            active[i] = taut[i]
+            pushing = pushing or (taut[i] and mu[i] > 0.0)
+        if pushing:
+            tol = ROUNDING_REL * _accel_rounding_scale(y, ydot, lvec) + 1e-300
+            wire_lcp(lvec, rhs, taut, m_uav, m_load, mu, active, tol)
+    else:
+        for i in range(n):
+            mu[i] = 0.0
+            active[i] = False
     for i in range(n):
         b = UAV_STRIDE * i
         for c in range(3):
             f = mu[i] * lvec[i, c]
             ydot[b + 3 + c] += f / m_uav
             ydot[lo + 3 + c] -= f / m_load
+
+
+@numba.njit(cache=True)
+def _accel_rounding_scale(y: np.ndarray, ydot: np.ndarray, lvec: np.ndarray) -> float:
+    """The largest (|v_i| + |v_l|)^2 + |L_i| (|a_i| + |a_l|) over the wires (m^2/s^2): the
+    rounding scale of the acceleration-level rhs, whose differences carry the rounding of the
+    bodies' own speeds and free accelerations however small the differences are."""
+    n = lvec.shape[0]
+    lo = UAV_STRIDE * n
+    speed_l = math.sqrt(y[lo + 3] ** 2 + y[lo + 4] ** 2 + y[lo + 5] ** 2)
+    accel_l = math.sqrt(ydot[lo + 3] ** 2 + ydot[lo + 4] ** 2 + ydot[lo + 5] ** 2)
+    scale = 0.0
+    for i in range(n):
+        b = UAV_STRIDE * i
+        sv = math.sqrt(y[b + 3] ** 2 + y[b + 4] ** 2 + y[b + 5] ** 2) + speed_l
+        sa = math.sqrt(ydot[b + 3] ** 2 + ydot[b + 4] ** 2 + ydot[b + 5] ** 2) + accel_l
+        ll = lvec[i, 0] ** 2 + lvec[i, 1] ** 2 + lvec[i, 2] ** 2
+        scale = max(scale, sv * sv + math.sqrt(ll) * sa)
+    return scale
 
 
 @numba.njit(cache=True)
@@ -201,55 +240,83 @@ def project_positions(y: np.ndarray, taut: np.ndarray, m_uav: float, m_load: flo
 
 
 @numba.njit(cache=True)
-def _stretch_rates(y: np.ndarray, lvec: np.ndarray, rates: np.ndarray) -> None:
-    """L_i . dL_i/dt for every wire (m^2/s), and L_i into lvec."""
+def _stretch_rates(y: np.ndarray, lvec: np.ndarray, rates: np.ndarray) -> float:
+    """L_i . dL_i/dt for every wire (m^2/s), and L_i into lvec; returns the largest
+    |L_i| (|v_i| + |v_l|) (the rates' rounding scale, m^2/s: dL/dt = v_i - v_l carries the
+    rounding of the bodies' own speeds, however small the difference is)."""
     n = rates.shape[0]
     lo = UAV_STRIDE * n
+    scale = 0.0
+    speed_l = math.sqrt(y[lo + 3] ** 2 + y[lo + 4] ** 2 + y[lo + 5] ** 2)
     for i in range(n):
         b = UAV_STRIDE * i
         s = 0.0
+        ll = 0.0
+        vv = 0.0
         for c in range(3):
             lvec[i, c] = y[b + c] - y[lo + c]
             s += lvec[i, c] * (y[b + 3 + c] - y[lo + 3 + c])
+            ll += lvec[i, c] * lvec[i, c]
+            vv += y[b + 3 + c] ** 2
         rates[i] = s
+        scale = max(scale, math.sqrt(ll) * (math.sqrt(vv) + speed_l))
+    return scale
 
 
 @numba.njit(cache=True)
-def project_velocities(y: np.ndarray, taut: np.ndarray, m_uav: float, m_load: float,
-                       tol: float, lvec: np.ndarray, rhs: np.ndarray, mu: np.ndarray,
-                       pulling: np.ndarray) -> None:
-    """Remove the stretching velocity of the taut wires by pulling impulses (an inextensible
-    wire's inelastic jerk); a taut wire that is shortening (rate < -tol) is marked slack.
-
-    The impulses are mu_i L_i on UAV i and -mu_i L_i on the payload: equal and opposite, so
-    momentum is conserved. Wires are added to the impulse set while any still stretches.
-    """
-    n = taut.shape[0]
+def _apply_impulses(y: np.ndarray, wires: np.ndarray, m_uav: float, m_load: float,
+                    lvec: np.ndarray, mu: np.ndarray) -> None:
+    """Velocity changes mu_i L_i / m_i on UAV i and -mu_i L_i / m_l on the payload."""
+    n = wires.shape[0]
     lo = UAV_STRIDE * n
     for i in range(n):
-        pulling[i] = False
-    for _ in range(n + 1):
-        _stretch_rates(y, lvec, rhs)
-        added = False
-        for i in range(n):
-            if taut[i] and not pulling[i] and rhs[i] > tol:
-                pulling[i] = True
-                added = True
-        if not added:
-            break
-        for i in range(n):
-            rhs[i] = -rhs[i]
-        solve_wire_multipliers(lvec, rhs, pulling, m_uav, m_load, mu)
-        for i in range(n):
-            if pulling[i]:
-                b = UAV_STRIDE * i
-                for c in range(3):
-                    y[b + 3 + c] += mu[i] * lvec[i, c] / m_uav
-                    y[lo + 3 + c] -= mu[i] * lvec[i, c] / m_load
+        if wires[i]:
+            b = UAV_STRIDE * i
+            for c in range(3):
+                y[b + 3 + c] += mu[i] * lvec[i, c] / m_uav
+                y[lo + 3 + c] -= mu[i] * lvec[i, c] / m_load
+
+
+@numba.njit(cache=True)
+def hold_velocities(y: np.ndarray, taut: np.ndarray, m_uav: float, m_load: float,
+                    lvec: np.ndarray, rhs: np.ndarray, mu: np.ndarray) -> None:
+    """Velocity-level stabilisation of the taut wires: the mass-weighted projection onto
+    L_i . dL_i/dt = 0 for all of them together (S mu = -rate). Between snaps a taut wire's rate
+    is integration error of either sign; removing only the stretching part (as this code once
+    did) lets the shortening part grow until a wire under 150 N reads as slack. The projection
+    is orthogonal in the kinetic-energy metric, so it never adds energy; the impulses are equal
+    and opposite along each wire, so momentum is kept."""
     _stretch_rates(y, lvec, rhs)
+    for i in range(rhs.shape[0]):
+        rhs[i] = -rhs[i]
+    solve_wire_multipliers(lvec, rhs, taut, m_uav, m_load, mu)
+    _apply_impulses(y, taut, m_uav, m_load, lvec, mu)
+
+
+@numba.njit(cache=True)
+def snap_impulses(y: np.ndarray, taut: np.ndarray, m_uav: float, m_load: float,
+                  lvec: np.ndarray, rhs: np.ndarray, mu: np.ndarray,
+                  pulling: np.ndarray) -> None:
+    """The inelastic jerk of wires snapping taut: one velocity-level complementarity problem
+    over every wire at its length (``wire_lcp`` with rhs = -L.Ldot): impulses pull only
+    (mu_i <= 0), no wire stretches afterwards, and a wire with no impulse has a shortening (or
+    zero) rate. A wire left separating (rate < -tolerance of rounding) is marked slack.
+
+    Solving all wires in one problem matters: built one wire at a time, the impulse on an
+    already taut wire could come out pushing (issue 15). mu (M,) holds the impulses' multipliers
+    afterwards (the impulse on UAV i is mu_i L_i, N s; -mu_i |L_i| is its magnitude).
+    """
+    n = taut.shape[0]
+    tol = ROUNDING_REL * _stretch_rates(y, lvec, rhs) + 1e-300
     for i in range(n):
-        if taut[i] and not pulling[i] and rhs[i] < -tol:
-            taut[i] = False
+        rhs[i] = -rhs[i]
+    wire_lcp(lvec, rhs, taut, m_uav, m_load, mu, pulling, tol)
+    _apply_impulses(y, pulling, m_uav, m_load, lvec, mu)
+    for i in range(n):
+        if taut[i] and not pulling[i]:
+            # rate after the impulses: e_i of the problem (rhs = -rate before)
+            if stretch_residual(lvec, rhs, mu, i, m_uav, m_load) < -tol:
+                taut[i] = False
 
 
 @numba.njit(cache=True)
@@ -298,8 +365,8 @@ def advance(
     """Integrate n_steps RK4 steps of dt from t0 in place; returns the new time.
 
     taut (M,) bool and slack_time (M,) s are updated; tension (M,) N is the tension at the end.
-    A slack wire that reaches its length becomes taut (with its impulse, by projection); a taut
-    wire whose tension would turn negative goes slack.
+    Each step ends in ``settle``, whose last derivative (at the settled state, the same
+    commands, wires and time) is the next step's first RK4 stage: 5 evaluations per step.
     """
     n = rotor_cmd.shape[0]
     size = y.shape[0]
@@ -310,12 +377,15 @@ def advance(
     tmp = np.empty(size)
     mu = np.empty(n)
     active = np.empty(n, dtype=np.bool_)
+    reached = np.empty(n, dtype=np.bool_)
+    held = np.empty(n, dtype=np.bool_)
     lvec = np.empty((n, 3))
     rhs = np.empty(n)
     t = t0
-    for step in range(n_steps):
+    if n_steps > 0:
         derivative(t, y, rotor_cmd, vp, ws, ext_force, taut, air_table, air_scalars,
                    k1, mu, active, lvec, rhs)
+    for step in range(n_steps):
         for j in range(size):
             tmp[j] = y[j] + 0.5 * dt * k1[j]
         derivative(t + 0.5 * dt, tmp, rotor_cmd, vp, ws, ext_force, taut, air_table,
@@ -332,7 +402,7 @@ def advance(
             y[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         t = t0 + (step + 1) * dt
         settle(y, t, dt, rotor_cmd, vp, ws, ext_force, taut, slack_time, tension,
-               air_table, air_scalars, tmp, mu, active, lvec, rhs)
+               air_table, air_scalars, False, k1, mu, active, reached, held, lvec, rhs)
     return t
 
 
@@ -350,35 +420,65 @@ def settle(
     tension: np.ndarray,
     air_table: np.ndarray,
     air_scalars: np.ndarray,
-    scratch: np.ndarray,
+    every_wire_snaps: bool,
+    ydot: np.ndarray,
     mu: np.ndarray,
     active: np.ndarray,
+    reached: np.ndarray,
+    held: np.ndarray,
     lvec: np.ndarray,
     rhs: np.ndarray,
 ) -> None:
-    """End of a step at time t: normalise quaternions, make wires that reached their length
-    taut, project the taut wires, compute tensions, let wires that would push go slack, and
-    add dt to the slack time of each slack wire."""
+    """End of a step at time t: the wires' complementarity at every level, and stabilisation.
+
+    1. Quaternions normalised; a slack wire that reached its length joins the taut set.
+    2. Positions: the taut wires projected back to their length together.
+    3. Forces: a taut wire whose tension would turn negative goes slack (acceleration-level
+       complementarity, ``wire_lcp``, as the step's last RK4 stage found it: ``active`` on
+       entry) -- decided before step 4, so the drift correction never holds a wire that is
+       letting go.
+    4. Velocities: the wires that stayed taut are held at zero stretching rate (``hold_velocities``,
+       drift only); then, if any wire reached its length (or ``every_wire_snaps``: a reset, whose
+       velocities may be anything), one velocity-level complementarity problem over every wire
+       at length gives the snap impulses (``snap_impulses``), leaving separating wires slack.
+    5. Forces again at the settled state: wires that would push go slack; the tensions; dt added
+       to each slack wire's slack time. ydot holds dy/dt there (the next step's first stage).
+    """
     n = taut.shape[0]
     lo = UAV_STRIDE * n
     d = ws[WS_WIRE_LEN]
+    m_uav, m_load = vp[VP_MASS], ws[WS_LOAD_MASS]
+    has_load = ws[WS_HAS_LOAD] > 0.5
+    snapping = every_wire_snaps and has_load
     for i in range(n):
         b = UAV_STRIDE * i + OFF_QUAT
         qn = math.sqrt(y[b] ** 2 + y[b + 1] ** 2 + y[b + 2] ** 2 + y[b + 3] ** 2)
         for c in range(4):
             y[b + c] /= qn
-        if not taut[i] and ws[WS_HAS_LOAD] > 0.5:
+        reached[i] = every_wire_snaps and taut[i]
+        if not taut[i] and has_load:
             s = 0.0
             for c in range(3):
                 s += (y[UAV_STRIDE * i + c] - y[lo + c]) ** 2
             if s >= d * d:
                 taut[i] = True
-    project_positions(y, taut, vp[VP_MASS], ws[WS_LOAD_MASS], d, lvec, rhs, mu)
-    # |rate| below 1e-9 d^2 per second is integration noise, not a wire going slack
-    project_velocities(y, taut, vp[VP_MASS], ws[WS_LOAD_MASS], 1e-9 * d * d, lvec, rhs, mu,
-                       active)
+                reached[i] = True
+                snapping = True
+    project_positions(y, taut, m_uav, m_load, d, lvec, rhs, mu)
+    if not every_wire_snaps:
+        # the wires taut before this step (a wire that just reached its length has no force
+        # yet: its impulse decides); those whose tension the step's last stage (at t, from
+        # y + dt k3) found negative let go
+        for i in range(n):
+            held[i] = taut[i] and not reached[i]
+            if held[i] and not active[i]:
+                held[i] = False
+                taut[i] = False
+        hold_velocities(y, held, m_uav, m_load, lvec, rhs, mu)
+    if snapping:
+        snap_impulses(y, taut, m_uav, m_load, lvec, rhs, mu, active)
     derivative(t, y, rotor_cmd, vp, ws, ext_force, taut, air_table, air_scalars,
-               scratch, mu, active, lvec, rhs)
+               ydot, mu, active, lvec, rhs)
     for i in range(n):
         if taut[i] and not active[i]:
             taut[i] = False
@@ -392,8 +492,10 @@ def settle(
 @numba.njit(cache=True)
 def settle_now(y, t, rotor_cmd, vp, ws, ext_force, taut, slack_time, tension, air_table,
                air_scalars):
-    """``settle`` with its own scratch space and no slack time added (for a reset)."""
+    """``settle`` of a state set from outside (a reset): every wire at its length takes part in
+    the snap problem, its own scratch space, no slack time added."""
     n = taut.shape[0]
     settle(y, t, 0.0, rotor_cmd, vp, ws, ext_force, taut, slack_time, tension, air_table,
-           air_scalars, np.empty(y.shape[0]), np.empty(n), np.empty(n, dtype=np.bool_),
-           np.empty((n, 3)), np.empty(n))
+           air_scalars, True, np.empty(y.shape[0]), np.empty(n), np.empty(n, dtype=np.bool_),
+           np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_), np.empty((n, 3)),
+           np.empty(n))

@@ -18,8 +18,9 @@ M x M matrix S = A M^-1 A^T = diag(|L_i|^2/m_i) + G G^T/m_l is positive definite
 pseudo-inverse equals A^T S^-1 and tau_L = A^T mu with S mu = b - A a_free. S is a diagonal
 plus a rank-3 term, so mu comes from a 3x3 solve (Woodbury): O(M) work for any fleet size.
 The force on UAV i is mu_i L_i; the wire tension is T_i = -mu_i |L_i| (> 0 when it pulls).
-Wires only pull: a wire whose tension would be negative is removed from the active set and the
-system solved again (``active`` in/out).
+Wires only pull: which of them do is the solution of a linear complementarity problem in the same
+S (``wire_lcp``), at acceleration level for the forces and at velocity level for the impulses of
+a wire that snaps taut.
 """
 
 from __future__ import annotations
@@ -112,25 +113,88 @@ def solve_wire_multipliers(
 
 
 @numba.njit(cache=True)
-def unilateral_multipliers(
+def wire_lcp(
     lvec: np.ndarray,
     rhs: np.ndarray,
-    active: np.ndarray,
+    candidate: np.ndarray,
     m_uav: float,
     m_load: float,
     mu: np.ndarray,
+    pulling: np.ndarray,
+    tol_e: float,
 ) -> None:
-    """Wire multipliers with wires that only pull: drop the wire with the most negative tension
-    (mu_i > 0) from ``active`` (modified in place) and solve again until none pushes."""
+    """The wires' complementarity problem: over the candidate wires find mu (M,) with
+
+        mu_i <= 0 (a wire only pulls),  e_i = (S mu - rhs)_i <= 0 (it does not stretch),
+        mu_i e_i = 0,
+
+    mu = 0 for the other wires. At acceleration level rhs is b_uk - A_uk a_free of (7) (e is
+    the stretching acceleration d^2/dt^2 |L|^2/2); at velocity level rhs = -L.Ldot (e is the
+    stretching rate after the impulses). S = A M^-1 A^T is symmetric positive definite, so the
+    solution exists and is unique; Murty's least-index principal pivoting finds it exactly
+    (K. G. Murty, "Note on a Bard-type scheme for solving the complementarity problem",
+    Opsearch 11, 1974: finite for every P-matrix). It starts from "every candidate pulls", which
+    is the answer in almost every step, so the usual cost is one ``solve_wire_multipliers``.
+
+    pulling (M,) is written: the wires of the basic set (mu may be 0 there only by rounding).
+    tol_e > 0 is the rounding level of rhs (the caller knows the size of the terms it summed,
+    which rhs itself does not show when they cancel): e_i or (S mu)_i within it is zero.
+    """
     m = lvec.shape[0]
-    for _ in range(m + 1):
-        solve_wire_multipliers(lvec, rhs, active, m_uav, m_load, mu)
-        worst = -1
-        worst_mu = 0.0
+    s_max = 0.0
+    for i in range(m):
+        pulling[i] = candidate[i]
+        if candidate[i]:
+            ll = lvec[i, 0] ** 2 + lvec[i, 1] ** 2 + lvec[i, 2] ** 2
+            s_max = max(s_max, ll * (1.0 / m_uav + 1.0 / m_load))
+    tol_mu = tol_e / max(s_max, 1e-300)
+    # Murty's scheme visits each complementary basis at most once: 2^M bounds it; the cap is
+    # only against an endless loop at rounding level (it would leave the last basis' solution)
+    for _ in range(64 * (m + 1)):
+        solve_wire_multipliers(lvec, rhs, pulling, m_uav, m_load, mu)
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        for j in range(m):
+            if pulling[j]:
+                gx += mu[j] * lvec[j, 0]
+                gy += mu[j] * lvec[j, 1]
+                gz += mu[j] * lvec[j, 2]
+        flip = -1
         for i in range(m):
-            if active[i] and mu[i] > worst_mu:
-                worst_mu = mu[i]
-                worst = i
-        if worst < 0:
-            return
-        active[worst] = False
+            if not candidate[i]:
+                continue
+            if pulling[i]:
+                if mu[i] > tol_mu:
+                    flip = i
+                    break
+            else:
+                # (S mu)_i for a wire with mu_i = 0: only the payload's share couples it
+                e_i = (lvec[i, 0] * gx + lvec[i, 1] * gy + lvec[i, 2] * gz) / m_load - rhs[i]
+                if e_i > tol_e:
+                    flip = i
+                    break
+        if flip < 0:
+            break
+        pulling[flip] = not pulling[flip]
+
+
+# Rounding level of a sum of float64 terms, relative to the sum of their magnitudes: a few
+# hundred ulps, for sums over a fleet and a Woodbury solve.
+ROUNDING_REL = 1e-13
+
+
+@numba.njit(cache=True)
+def stretch_residual(lvec: np.ndarray, rhs: np.ndarray, mu: np.ndarray, i: int,
+                     m_uav: float, m_load: float) -> float:
+    """e_i = (S mu - rhs)_i of ``wire_lcp`` for wire i, all wires' mu as given."""
+    gx = 0.0
+    gy = 0.0
+    gz = 0.0
+    for j in range(lvec.shape[0]):
+        gx += mu[j] * lvec[j, 0]
+        gy += mu[j] * lvec[j, 1]
+        gz += mu[j] * lvec[j, 2]
+    ll = lvec[i, 0] ** 2 + lvec[i, 1] ** 2 + lvec[i, 2] ** 2
+    return (ll * mu[i] / m_uav + (lvec[i, 0] * gx + lvec[i, 1] * gy + lvec[i, 2] * gz) / m_load
+            - rhs[i])
