@@ -17,7 +17,9 @@ share of the payload gives the collective thrust, divided by cos(phi) cos(theta)
 Attitude: a PD on the SO(3) attitude error (e_R = vee(R_d^T R - R^T R_d) / 2) with
 gyroscopic compensation gives the body torques. Mixer: the inverse of the quad-X allocation,
 with saturation that sacrifices yaw first, then collective, never roll and pitch if avoidable.
-Anti-windup: each integrator is clamped and frozen while its output saturates.
+Anti-windup: each integrator is clamped and frozen while its output saturates. The altitude
+integrator leaks (time constant ``alt_integral_tau_s``), so that M vehicles holding one payload
+on M > 3 wires share its weight like springs instead of fighting over it.
 """
 
 from __future__ import annotations
@@ -47,6 +49,12 @@ class InnerLoopParams:
     alt_ki_1_s3: float = 2.0
     alt_kd_1_s: float = 6.0
     alt_integral_limit_m_s2: float = 3.0
+    # The altitude integrator forgets with this time constant: a finite static stiffness
+    # m (alt_kp + alt_ki tau), 29 m/s^2 per m here. With more wires than the payload's three
+    # degrees of freedom the load sharing is statically indeterminate; M pure integrators
+    # (infinitely stiff at DC) let it wander until wires go slack (issue 15: a calm six-UAV
+    # slalom flew 20.5 s and 12.3 s on slack wires 1 and 5; with the leak, none).
+    alt_integral_tau_s: float = 10.0
     att_kp_1_s2: float = 225.0  # (15 rad/s)^2: attitude natural frequency 15 rad/s
     att_kd_1_s: float = 30.0  # critically damped
     yaw_kp_1_s2: float = 16.0
@@ -62,6 +70,7 @@ class InnerLoopParams:
                      "alt_integral_limit_m_s2", "payload_share_kg"):
             check_range(f"inner.{name}", getattr(self, name), 0.0, 1e4)
         check_range("inner.max_tilt_deg", self.max_tilt_deg, 1.0, 60.0)
+        check_range("inner.alt_integral_tau_s", self.alt_integral_tau_s, 10.0 * self.dt_s, 1e9)
 
 
 @dataclass(frozen=True)
@@ -76,8 +85,8 @@ class VehicleMeasurement:
 
 # Layout of the packed gain array read by the kernel.
 (G_DT, G_VKP, G_VKI, G_VKD, G_VINT, G_TANMAX, G_AKP, G_AKI, G_AKD, G_AINT, G_RKP, G_RKD, G_YKP,
- G_YKD, G_MASS, G_G, G_FMAX, G_KF, G_WMAX, G_IXX, G_IYY, G_IZZ) = range(22)
-G_SIZE = 22
+ G_YKD, G_MASS, G_G, G_FMAX, G_KF, G_WMAX, G_IXX, G_IYY, G_IZZ, G_AKEEP) = range(23)
+G_SIZE = 23
 
 
 def allocation_inverse(vehicle: VehicleParams) -> np.ndarray:
@@ -142,7 +151,7 @@ def inner_kernel(g, alloc_inv, pos, vel, quat, rate, v_ref, a_ff, alt_ref, yaw_r
         thrust = g[G_MASS] * (grav + az) / tilt_cos
         if 0.0 < thrust < 4.0 * g[G_FMAX]:
             lim = g[G_AINT]
-            alt_int[i] = min(max(alt_int[i] + g[G_AKI] * e_alt * dt, -lim), lim)
+            alt_int[i] = min(max(alt_int[i] * g[G_AKEEP] + g[G_AKI] * e_alt * dt, -lim), lim)
         # attitude PD on SO(3): e_R = vee(R_d^T R - R^T R_d) / 2
         cr, sr = math.cos(roll_ref / 2), math.sin(roll_ref / 2)
         cp, sp = math.cos(pitch_ref / 2), math.sin(pitch_ref / 2)
@@ -219,6 +228,7 @@ class InnerLoopBank:
         g[G_TANMAX] = math.tan(math.radians(params.max_tilt_deg))
         g[G_AKP], g[G_AKI], g[G_AKD] = params.alt_kp_1_s2, params.alt_ki_1_s3, params.alt_kd_1_s
         g[G_AINT] = params.alt_integral_limit_m_s2
+        g[G_AKEEP] = math.exp(-params.dt_s / params.alt_integral_tau_s)  # per step
         g[G_RKP], g[G_RKD] = params.att_kp_1_s2, params.att_kd_1_s
         g[G_YKP], g[G_YKD] = params.yaw_kp_1_s2, params.yaw_kd_1_s
         g[G_MASS] = vehicle.mass_kg + params.payload_share_kg
