@@ -13,6 +13,7 @@ cvxpy + Clarabel, with an escape from local minima that the paper does not have)
 (stall detection). Around them: `mission` (mission files), `reference_source` (planner or given
 trajectory), `runner` (the whole system in one process), `run_series` (a run's time series as
 one RunSeries, recorded at the outer instants by the OuterRecorder the runner and the ground
-station share), `metrics` (from a RunSeries), `figures`, `run_folder`.
+station share), `slack_time` (the ground station's count of each wire's slack time, from the
+physics' reports), `metrics` (from a RunSeries), `figures`, `run_folder`.
 The planning modules are plain library code: no sockets, no file I/O.
 """

@@ -140,7 +140,9 @@ def evaluate(
 
     The inner-rate series give everything but E (27)-(29), which comes from the outer
     samples. ``slack_time_s`` (M,) is the caller's: the in-process runner's is the world's
-    (accumulated at the physics rate), the ground station's ``series.sampled_slack_time_s()``.
+    (accumulated at the physics step), the ground station's the same count as the SITL physics
+    reports it (``groundstation.slack_time.count_slack``; the samples only where reports are
+    missing).
     ``finished``: the reference reached its goal/end before the time limit. ``interrupted``:
     the run was stopped from outside (a signal) before it ended by itself; an unfinished run
     then says "interrupted", not "time limit".

@@ -15,6 +15,7 @@ series are planar (north, east).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Protocol
@@ -121,12 +122,21 @@ class RunSeries:
         return float(self.time_s[-1]) if self.n_samples else 0.0
 
     # -- derived series ------------------------------------------------------------------------
-    def sampled_slack_time_s(self) -> np.ndarray:
-        """(M,) time each wire was slack as the samples see it: each sample whose tension is
-        <= 0 counts the time since the previous sample (the first, since t = 0). The
-        in-process world accumulates slack at the physics rate instead (WorldState
-        .slack_time_s): the two differ by up to a sample interval per slack episode."""
-        dt = np.diff(self.time_s, prepend=0.0)
+    def sampled_slack_time_s(self, after_s: float = 0.0,
+                             until_s: float = math.inf) -> np.ndarray:
+        """(M,) time each wire was slack over (after_s, until_s] as the samples see it: each
+        sample in it whose tension is <= 0 counts the time since the previous sample (or since
+        after_s, if that is later; the first sample's, since t = 0).
+
+        The in-process runner does not use this: its world accumulates slack at the physics
+        step (WorldState.slack_time_s), which the SITL physics reports to the ground station
+        ("slack<i>"; ``groundstation.slack_time``). The ground station uses the samples only
+        where those reports are missing (and says so): at 50 Hz the two differ by up to a
+        sample interval per slack episode (4.02 s against 3.72 s on one wire, issue 15)."""
+        t = self.time_s
+        before = np.maximum(np.concatenate(([0.0], t[:-1])), after_s)
+        inside = (t > after_s) & (t <= until_s)
+        dt = np.where(inside, t - before, 0.0)
         return ((self.wire_tension_n <= 0.0) * dt[:, None]).sum(axis=0)
 
     # -- timeseries.npz ------------------------------------------------------------------------

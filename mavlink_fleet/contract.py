@@ -7,6 +7,8 @@ where our dataclasses are packed into and unpacked from MAVLink.
                  i.1                HEARTBEAT quadrotor (gcs)                        1 Hz
                  100.1 (payload)    LOCAL_POSITION_NED, NAMED_VALUE_FLOAT "tens<i>",
                                     HEARTBEAT (gcs)                              telemetry / 1 Hz
+                 100.1              NAMED_VALUE_FLOAT "slack<i>", wire i's slack time
+                                    since t = 0 at the physics step (gcs)            outer, 2 Hz
     onboard i    i.191              HIL_ACTUATOR_CONTROLS motors 0..1 (physics)      inner
                  i.191              HEARTBEAT onboard controller, COMMAND_ACK (gcs)   1 Hz / on command
                  i.191              NAMED_VALUE_FLOAT "mpc_stat", "mpc_ms" (gcs)     outer, 2 Hz
@@ -39,6 +41,10 @@ as do an onboard's three outer-step messages. The per-step messages are packed a
 per (system, component, peer), so every receiver sees its stream without gaps.
 The telemetry rate divides the inner rate and the outer instants (every Delta t) are telemetry
 instants, so the GCS sees the payload exactly at each way-point instant.
+Each wire's slack time ("slack<i>") rides in the telemetry datagram of every outer instant:
+a mission ends on an outer instant, which the physics does not know in advance, so the report
+stamped with the mission's last instant is the exact count there (the ground station's
+metrics take the difference of two reports; ``groundstation.slack_time``).
 
 Times: every message carries the simulation time (time_usec, or time_boot_ms), never the wall
 clock, so lockstep and --speed need no code changes. In lockstep the physics integrates step k
@@ -85,6 +91,10 @@ TELEMETRY_HZ = 50.0  # vehicle and payload telemetry to the GCS (an autopilot st
 PORT_STANDIN_BASE = 14800  # stand-in autopilot of UAV i (inside the physics process)
 # NAMED_VALUE_FLOAT names (at most 10 characters)
 NAME_TENSION_PREFIX = "tens"  # physics (100.1): "tens<i>", wire i's tension, N
+# physics (100.1): "slack<i>", the time wire i has been slack since the physics' t = 0, s,
+# counted at the physics step (the world's count, as the in-process runner's); float32 carries
+# it to within 1 ms for 4.5 hours (half its spacing is under 0.5 ms below 8192 s)
+NAME_SLACK_PREFIX = "slack"
 NAME_TURBULENCE = "turb_w20"  # physics (100.1): the turbulence W20 it applies, m/s
 NAME_LATE_COMMANDS = "late_cmds"  # physics (100.1), free-running: late motor commands so far
 NAME_MPC_STATUS = "mpc_stat"  # onboard (i.191): the outer step's common.mpc_status code
@@ -99,12 +109,29 @@ def tension_name(uav_id: int) -> str:
 def tension_wire(name: str, n_uavs: int) -> int | None:
     """The 1-based wire of a tension name ("tens3" -> 3), or None for any other name, a wire
     out of 1..n_uavs included ("tensX", "tens0", "tens+1", "tens01" are not tensions)."""
-    digits = name[len(NAME_TENSION_PREFIX):]
-    if (not name.startswith(NAME_TENSION_PREFIX) or not (digits.isascii() and digits.isdigit())
+    return _wire_of(NAME_TENSION_PREFIX, name, n_uavs)
+
+
+def slack_name(uav_id: int) -> str:
+    """The NAMED_VALUE_FLOAT name of wire ``uav_id``'s slack time (1-based)."""
+    return f"{NAME_SLACK_PREFIX}{uav_id}"
+
+
+def slack_wire(name: str, n_uavs: int) -> int | None:
+    """The 1-based wire of a slack-time name ("slack3" -> 3), or None for any other name, a
+    wire out of 1..n_uavs included ("slackX", "slack0", "slack+1", "slack01" are none)."""
+    return _wire_of(NAME_SLACK_PREFIX, name, n_uavs)
+
+
+def _wire_of(prefix: str, name: str, n_uavs: int) -> int | None:
+    """The wire i of the name prefix + str(i), i in 1..n_uavs, written as str(i) writes it
+    (ASCII digits, no sign, no leading zero), else None."""
+    digits = name[len(prefix):]
+    if (not name.startswith(prefix) or not (digits.isascii() and digits.isdigit())
             or len(digits) > 9):  # a name is 10 characters at most; int() never sees a long one
         return None
     i = int(digits)
-    return i if 1 <= i <= n_uavs and tension_name(i) == name else None
+    return i if 1 <= i <= n_uavs and f"{prefix}{i}" == name else None
 
 
 @dataclass(frozen=True)

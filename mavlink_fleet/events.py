@@ -9,6 +9,7 @@ the replay read events, never message fields.
     physics     100.1               HEARTBEAT, COMMAND_ACK               Heartbeat, CommandAck
                                     LOCAL_POSITION_NED                   PayloadPosition
                                     NAMED_VALUE_FLOAT "tens<i>"          WireTension
+                                    NAMED_VALUE_FLOAT "slack<i>"         WireSlackTime
                                     NAMED_VALUE_FLOAT "turb_w20"         Turbulence
                                     NAMED_VALUE_FLOAT "late_cmds"        LateCommands
                                     PARAM_VALUE "TURB_W20"               ParamValue
@@ -24,7 +25,8 @@ the replay read events, never message fields.
 Anything else is None: another message type, a source the contract does not name for that
 message (a system outside 1..n_uavs, another component), a name that is not the contract's
 ("tensX", "tens0", "tens5" with 4 UAVs), a number that is not finite (NaN, inf) or out of its
-range (a negative W20, count or solve time; an integer outside its MAVLink type), a quaternion
+range (a negative W20, count or solve time; a slack time beyond its stamp's time since t = 0;
+an integer outside its MAVLink type), a quaternion
 off unit norm, an MPC status code that is none. ``decode`` never raises, whatever the fields of
 the message object hold (bytes or str names, huge integers, None): the guards are here and
 nowhere else. No sockets, no I/O. Vectors are tuples of floats (values, hashable).
@@ -112,6 +114,16 @@ class WireTension:
 
 
 @dataclass(frozen=True, slots=True)
+class WireSlackTime:
+    """The time wire ``wire`` (1-based) has been slack from the physics' t = 0 to ``time_ms``,
+    counted at the physics step (100.1 NAMED_VALUE_FLOAT "slack<i>"); in 0 .. the stamp's time."""
+
+    wire: int
+    time_ms: int
+    slack_time_s: float
+
+
+@dataclass(frozen=True, slots=True)
 class Turbulence:
     """The Von Karman W20 the physics applies (100.1 NAMED_VALUE_FLOAT "turb_w20"), >= 0."""
 
@@ -183,7 +195,7 @@ class ParamValue:
 
 
 Event = (Heartbeat | CommandAck | PayloadPosition | VehiclePosition | VehicleAttitude
-         | WireTension | Turbulence | LateCommands | MpcStatusReport | MpcSolveTime
+         | WireTension | WireSlackTime | Turbulence | LateCommands | MpcStatusReport | MpcSolveTime
          | MpcPrediction | WaypointSent | MissionStatus | ParamValue)
 
 # the physics' parameters the contract names: allowed range of each
@@ -329,6 +341,10 @@ def _named_value_float(msg, system: int, component: int, n_uavs: int):
         wire = contract.tension_wire(name, n_uavs)
         if wire is not None:
             return WireTension(wire, t_ms, value)
+        wire = contract.slack_wire(name, n_uavs)
+        if wire is not None:  # never more than the time since t = 0 (float32: to its spacing)
+            ok = 0.0 <= value <= t_ms * 1e-3 * (1.0 + 2.0**-23) + 1e-6
+            return WireSlackTime(wire, t_ms, value) if ok else None
         if name == contract.NAME_TURBULENCE and value >= 0.0:
             return Turbulence(t_ms, value)
         if name == contract.NAME_LATE_COMMANDS and value >= 0.0:

@@ -453,7 +453,9 @@ def main_gcs(args) -> int:
     gs._status(force=True)
     if out is not None:
         began = time.perf_counter()
-        write_run(out, mission, doc, series, beta=beta)
+        # how each wire's slack time was counted ("reported": the physics' count, exact)
+        write_run(out, mission, doc, series, beta=beta,
+                  extra={"slack_time_counted": list(gs.slack_counted.how)})
         log(f"run folder: {out} (written in {time.perf_counter() - began:.1f} s)")
     link.close()
     events.close()

@@ -25,6 +25,7 @@ import numpy as np
 from common.mpc_status import MpcStatus
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from groundstation.run_series import OuterRecorder, RunSeries
+from groundstation.slack_time import REPORTED, SlackCount, count_slack
 from mavlink_fleet import contract, events, inbound, transport, vehicle_report
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.liveness import Liveness
@@ -63,6 +64,8 @@ class FleetRecorder:
         self.quat: dict[int, np.ndarray] = {}
         self.load: dict[int, np.ndarray] = {}
         self.tension: dict[int, np.ndarray] = {}
+        # each wire's slack time since the physics' t = 0, as it reports it (outer instants)
+        self.slack: dict[int, np.ndarray] = {}
 
     def _row(self, store: dict, t_ms: int, shape: tuple[int, ...]) -> np.ndarray:
         row = store.get(t_ms)
@@ -85,6 +88,9 @@ class FleetRecorder:
 
     def wire_tension(self, i: int, t_ms: int, value: float) -> None:
         self._row(self.tension, t_ms, (self.m,))[i] = value
+
+    def wire_slack_time(self, i: int, t_ms: int, value: float) -> None:
+        self._row(self.slack, t_ms, (self.m,))[i] = value
 
     def series(self, t0_s: float = 0.0, outer: OuterRecorder | None = None) -> RunSeries:
         """The RunSeries from mission time 0 (simulation time t0_s) on, times relative to it,
@@ -235,6 +241,7 @@ class GroundStation:
         self.telemetry_gate = inbound.TelemetryGate()
         self.refusals = inbound.Refusals()  # messages refused, by reason
         self.end_ms: int | None = None  # simulation time (ms) of the mission's last instant
+        self.slack_counted: SlackCount | None = None  # by ``metrics``
 
     # -- plumbing -----------------------------------------------------------------------------
     def _send(self, msg, i: int) -> None:
@@ -401,6 +408,8 @@ class GroundStation:
                 self.rec.vehicle_attitude(i - 1, t_ms, np.array(q))
             case events.WireTension(wire=i, time_ms=t_ms, tension_n=value):
                 self.rec.wire_tension(i - 1, t_ms, value)
+            case events.WireSlackTime(wire=i, time_ms=t_ms, slack_time_s=value):
+                self.rec.wire_slack_time(i - 1, t_ms, value)
             case events.MpcStatusReport(status=status):
                 self.mpc_soft += int(status is MpcStatus.SOFT)
                 self.mpc_fallback += int(status is MpcStatus.FALLBACK)
@@ -979,12 +988,30 @@ class GroundStation:
             while time.monotonic() < wait_end and any(i not in self.disarmed for i in todo):
                 self._pump(0.05)
 
+    def slack_count(self, series: RunSeries) -> SlackCount:
+        """Each wire's slack time over the mission from the physics' reports of its count
+        (at the physics step, as in-process), the telemetry samples only where reports are
+        missing (``groundstation.slack_time``); a wire not counted from reports alone is
+        logged and in the event log."""
+        t0_ms = int(round(self.t0 * 1e3))
+        end_ms = (self.end_ms if self.end_ms is not None
+                  else t0_ms + int(round(series.duration_s * 1e3)))
+        count = count_slack(self.rec.slack, series, t0_ms=t0_ms, end_ms=end_ms)
+        if not count.reported:
+            for i, how in enumerate(count.how, 1):
+                if how != REPORTED:
+                    log(f"slack time of wire {i}: {how}")
+            self.events.write("slack_time_counted", sim_s=self.sim_time_s, how=list(count.how))
+        return count
+
     def metrics(self, *, interrupted: bool = False) -> tuple[RunMetrics, RunSeries]:
+        """The run's metrics and series; the slack time's count is then ``slack_counted``."""
         series = self.rec.series(self.t0, self.outer)
         m = self.mission
+        self.slack_counted = self.slack_count(series)
         metrics = evaluate(
             series, wire_length_m=m.world.wires.length_m,
-            slack_time_s=series.sampled_slack_time_s(),
+            slack_time_s=self.slack_counted.slack_time_s,
             zones=[Zone(tuple(z.centre_ne_m), z.radius_m) for z in m.zones],
             uav_radius_m=m.world.vehicle.radius_m, goal_ne_m=self.source.goal_ne_m,
             criteria=m.completion, finished=self.judge.finished,
@@ -995,7 +1022,7 @@ class GroundStation:
 
 
 TELEMETRY = (events.PayloadPosition, events.VehiclePosition, events.VehicleAttitude,
-             events.WireTension)
+             events.WireTension, events.WireSlackTime)
 
 
 def _stream_of(ev) -> tuple[object, float, tuple[float, ...] | None]:
@@ -1010,6 +1037,8 @@ def _stream_of(ev) -> tuple[object, float, tuple[float, ...] | None]:
             return ("attitude", i), t, None
         case events.WireTension(wire=i):
             return ("tension", i), t, None
+        case events.WireSlackTime(wire=i):
+            return ("slack", i), t, None
     return (type(ev).__name__,), t, None
 
 
@@ -1023,7 +1052,8 @@ def _peer_of(ev) -> str | None:
               | events.MpcPrediction(uav=i)):
             return f"onboard {i}"
         case (events.Heartbeat(component=contract.COMP_AUTOPILOT) | events.PayloadPosition() | events.VehiclePosition()
-              | events.VehicleAttitude() | events.WireTension() | events.Turbulence()
+              | events.VehicleAttitude() | events.WireTension() | events.WireSlackTime()
+              | events.Turbulence()
               | events.LateCommands()):
             return PHYSICS
     return None

@@ -88,6 +88,8 @@ class PhysicsNode:
         self.home_ned_m = home
         self._make_param_tables()
         self._telemetry_every = _steps_per_sample(telemetry_hz, inner_dt_s, outer_dt_s)
+        # each wire's slack time goes with the telemetry of every outer instant (contract)
+        self._outer_every = round(outer_dt_s / inner_dt_s)
         self.link = link
         self.onboard = onboard_addrs
         self.gcs = gcs_addr
@@ -167,6 +169,10 @@ class PhysicsNode:
             for i in range(self.m):
                 link.queue(contract.named_float(link.mav, t, contract.tension_name(i + 1), s.wire_tension_n[i]),
                            self.gcs)
+            if self._k % self._outer_every == 0:  # a mission may end here: the exact count
+                for i in range(self.m):
+                    link.queue(contract.named_float(link.mav, t, contract.slack_name(i + 1),
+                                                    s.slack_time_s[i]), self.gcs)
             self._report_vehicles(s)
         beat = time.monotonic()
         if beat - self._last_beat >= 1.0 and self.gcs is not None:
