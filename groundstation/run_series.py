@@ -125,8 +125,9 @@ class RunSeries:
     def sampled_slack_time_s(self, after_s: float = 0.0,
                              until_s: float = math.inf) -> np.ndarray:
         """(M,) time each wire was slack over (after_s, until_s] as the samples see it: each
-        sample in it whose tension is <= 0 counts the time since the previous sample (or since
-        after_s, if that is later; the first sample's, since t = 0).
+        sample whose tension is <= 0 stands for the time since the previous sample (the
+        first, since t = 0), and the part of that interval inside (after_s, until_s] counts
+        (so the counts of two windows that meet add up to the count over both).
 
         The in-process runner does not use this: its world accumulates slack at the physics
         step (WorldState.slack_time_s), which the SITL physics reports to the ground station
@@ -134,9 +135,8 @@ class RunSeries:
         where those reports are missing (and says so): at 50 Hz the two differ by up to a
         sample interval per slack episode (4.02 s against 3.72 s on one wire, issue 15)."""
         t = self.time_s
-        before = np.maximum(np.concatenate(([0.0], t[:-1])), after_s)
-        inside = (t > after_s) & (t <= until_s)
-        dt = np.where(inside, t - before, 0.0)
+        dt = np.clip(np.minimum(t, until_s) - np.maximum(np.concatenate(([0.0], t[:-1])),
+                                                         after_s), 0.0, None)
         return ((self.wire_tension_n <= 0.0) * dt[:, None]).sum(axis=0)
 
     # -- timeseries.npz ------------------------------------------------------------------------

@@ -59,6 +59,8 @@ def count_slack(reports: Mapping[int, np.ndarray], series: RunSeries, *, t0_ms: 
     m = series.n_uavs
     rows = {t: np.asarray(r, dtype=float).reshape(m) for t, r in reports.items()
             if t0_ms <= t <= end_ms}
+    heard = (np.any([np.isfinite(r) for r in rows.values()], axis=0) if rows
+             else np.zeros(m, dtype=bool))
     if t0_ms == 0:  # every physics counts from 0 at its t = 0, reported or not
         rows[0] = np.where(np.isfinite(rows[0]), rows[0], 0.0) if 0 in rows else np.zeros(m)
     stamps = np.array(sorted(rows), dtype=np.int64)
@@ -70,7 +72,7 @@ def count_slack(reports: Mapping[int, np.ndarray], series: RunSeries, *, t0_ms: 
     for i in range(m):
         have = np.isfinite(values[:, i])
         t_ms, r = stamps[have], values[have, i]
-        if t_ms.size == 0:
+        if not heard[i]:
             out[i] = sampled_all[i]
             how.append("sampled: no report of the physics' count")
             continue
