@@ -145,6 +145,18 @@ def test_sampled_slack_counts_each_slack_sample_since_the_previous():
     d["wire_tension_n"][0, 2] = 0.0  # the first sample counts from t = 0: nothing
     slack = RunSeries(**d).sampled_slack_time_s()
     np.testing.assert_allclose(slack, [0.0, 0.03, 0.0], atol=1e-15)
+    # over a window: the part of each slack sample's interval inside it
+    series = RunSeries(**d)
+    np.testing.assert_allclose(series.sampled_slack_time_s(0.03, 0.2), [0.0, 0.02, 0.0],
+                               atol=1e-15)  # 0.03 -> 0.04 and 0.04 -> 0.05
+    np.testing.assert_allclose(series.sampled_slack_time_s(0.0, 0.04), [0.0, 0.02, 0.0],
+                               atol=1e-15)
+    np.testing.assert_allclose(series.sampled_slack_time_s(0.0, 0.045), [0.0, 0.025, 0.0],
+                               atol=1e-15)
+    np.testing.assert_allclose(series.sampled_slack_time_s(0.05, 0.2), [0.0, 0.0, 0.0])
+    for split in (0.03, 0.04, 0.045, 0.2):  # windows that meet add up
+        np.testing.assert_allclose(series.sampled_slack_time_s(0.0, split)
+                                   + series.sampled_slack_time_s(split), slack, atol=1e-15)
 
 
 def _waypoint(k: int) -> SimpleNamespace:

@@ -138,6 +138,25 @@ def test_named_values_of_the_physics():
     assert named(contract.NAME_LATE_COMMANDS, 999.0, (3, ONBOARD)) is None
 
 
+def test_slack_times_of_the_physics():
+    """"slack<i>": wire i's slack time since the physics' t = 0, never more than that time."""
+    def named(name, value, t_s=3.0, source=PHYSICS):
+        return decoded(contract.named_float(ENC, t_s, name, value), *source)
+
+    assert named(contract.slack_name(2), 1.25) == events.WireSlackTime(2, 3000, 1.25)
+    assert named("slack4", 0.0) == events.WireSlackTime(4, 3000, 0.0)
+    assert named("slack1", 3.0) == events.WireSlackTime(1, 3000, 3.0)  # slack from t = 0
+    # the float32 of a count equal to the time can be above it (0.10 ms at 3600.006 s): taken
+    assert float(np.float32(3600.006)) > 3600.006
+    assert named("slack1", 3600.006, t_s=3600.006) is not None
+    for value in (3.01, -0.001, math.nan, math.inf):
+        assert named("slack1", value) is None, value
+    for name in ("slack0", "slack5", "slackX", "slack01"):
+        assert named(name, 1.0) is None, name
+    assert named("slack3", 1.0, source=(3, ONBOARD)) is None
+    assert named("slack3", 1.0, source=(3, AUTOPILOT)) is None
+
+
 def test_named_values_of_the_onboards():
     status = contract.named_float(ENC, 2.5, contract.NAME_MPC_STATUS, float(MpcStatus.SOFT))
     assert decoded(status, 2, ONBOARD) == events.MpcStatusReport(2, 2500, MpcStatus.SOFT)
@@ -286,7 +305,8 @@ u64 = st.integers(0, 2**64 - 1)
 systems = st.one_of(st.sampled_from([0, 1, 2, M, M + 1, 100, 255]), u8)
 components = st.one_of(st.sampled_from([0, AUTOPILOT, contract.COMP_GCS, ONBOARD]), u8)
 NAMES = [contract.tension_name(i) for i in range(0, 6)] + [
-    "tensX", "tens99", contract.NAME_TURBULENCE, contract.NAME_LATE_COMMANDS,
+    contract.slack_name(i) for i in range(0, 6)] + [
+    "tensX", "tens99", "slackX", "slack99", contract.NAME_TURBULENCE, contract.NAME_LATE_COMMANDS,
     contract.NAME_MPC_STATUS, contract.NAME_MPC_SOLVE_MS, contract.MPC_PREDICTION]
 
 
@@ -340,7 +360,7 @@ def test_no_message_raises_or_yields_a_non_finite_event(message, source):
     if isinstance(ev, events.VehiclePosition | events.VehicleAttitude | events.MpcStatusReport
                   | events.MpcSolveTime | events.MpcPrediction | events.WaypointSent):
         assert 1 <= ev.uav <= M
-    if isinstance(ev, events.WireTension):
+    if isinstance(ev, events.WireTension | events.WireSlackTime):
         assert 1 <= ev.wire <= M
 
 
@@ -364,6 +384,9 @@ def test_a_named_value_of_the_contract_is_finite_and_in_range(name, value, t_ms,
     match ev:
         case events.WireTension(wire=i, tension_n=v):
             assert source == PHYSICS and name == f"tens{i}" and 1 <= i <= M and v == value
+        case events.WireSlackTime(wire=i, slack_time_s=v):
+            assert source == PHYSICS and name == f"slack{i}" and 1 <= i <= M and v == value
+            assert 0.0 <= v <= t_ms * 1e-3 * (1 + 2.0**-23) + 1e-6
         case events.Turbulence(w20_m_s=v) | events.MpcSolveTime(solve_ms=v):
             assert v == value >= 0.0
         case events.LateCommands(count=n):

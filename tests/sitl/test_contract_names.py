@@ -35,3 +35,42 @@ def test_the_ground_station_ignores_a_forged_tension_name():
         assert np.isnan(recorded[[0, 2, 3]]).all() and recorded[1] == 3.5
     finally:
         link.close()
+
+
+@pytest.mark.parametrize(("name", "wire"), [
+    ("slack1", 1), ("slack4", 4), ("slack0", None), ("slack5", None), ("slackX", None),
+    ("slack", None), ("slack+1", None), ("slack01", None), ("slack\u0663", None),
+    ("xslack1", None), ("slack1 ", None), ("tens1", None)])
+def test_slack_time_names(name, wire):
+    assert contract.slack_wire(name, 4) == wire
+    assert contract.tension_wire(name, 4) is None or name == "tens1"
+    if wire is not None:
+        assert contract.slack_name(wire) == name
+
+
+def test_every_wire_name_of_the_largest_fleet_fits_ten_characters():
+    for i in (1, 9, 10, 99, 100, 249):  # M <= 249 (contract.link_id_onboard)
+        for name, parse in ((contract.tension_name(i), contract.tension_wire),
+                            (contract.slack_name(i), contract.slack_wire)):
+            assert len(name) <= 10 and parse(name, 249) == i
+
+
+def test_the_ground_station_ignores_a_forged_or_impossible_slack_time():
+    """Only "slack<i>" of a wire of the fleet, from the physics, 0 .. its stamp's time."""
+    link = transport.Link(0, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS)
+    try:
+        gs = GroundStation(load_mission("paper-obstacles"), link)
+        rx = mavlink.MAVLink(None)
+        sent = (("slackX", 0.1, contract.SYS_PAYLOAD), ("slack9", 0.2, contract.SYS_PAYLOAD),
+                ("slack1", 0.3, 1),  # UAV 1's autopilot, not the physics
+                ("slack3", 0.75, contract.SYS_PAYLOAD),  # slack longer than the flight so far
+                ("slack4", -0.01, contract.SYS_PAYLOAD), ("slack2", 0.25, contract.SYS_PAYLOAD))
+        for name, value, system in sent:
+            tx = mavlink.MAVLink(None, srcSystem=system, srcComponent=contract.COMP_AUTOPILOT)
+            msg = rx.parse_buffer(contract.named_float(tx, 0.5, name, value).pack(tx))[0]
+            gs._dispatch(msg)
+        recorded = gs.rec.slack[500]
+        assert np.isnan(recorded[[0, 2, 3]]).all() and recorded[1] == 0.25
+        assert not gs.rec.tension  # none of them is a tension
+    finally:
+        link.close()

@@ -72,8 +72,8 @@ def test_lockstep_sitl_matches_the_in_process_run(tmp_path: Path):
             continue
         if key in tolerances:
             assert sitl[key] == pytest.approx(value, abs=tolerances[key]), key
-        elif key == "slack_time_s":
-            assert sitl[key] == pytest.approx(value, abs=0.02), key  # 50 Hz telemetry
+        elif key == "slack_time_s":  # the physics' count, reported (issue 15): to a step
+            assert sitl[key] == pytest.approx(value, abs=1e-3 + 1e-6), key
         else:
             assert sitl[key] == value, key
 
