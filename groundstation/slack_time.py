@@ -16,8 +16,9 @@ than the time between them: a physics restarted from t = 0, or a forged value on
 link), is counted from the samples alone (``RunSeries.sampled_slack_time_s``). How each wire
 was counted is said (``SlackCount.how``).
 
-The reports travel as float32: within half its spacing, under 0.5 ms below 8192 s of physics
-time (1 ms to 4.5 hours); the consistency checks allow that spacing.
+The reports travel as float32, each rounded by half a spacing at most (0.24 ms below 8192 s of
+physics time, 0.49 ms below 16384 s): the difference of two is good to a 1 ms physics step for
+4.5 hours. The consistency checks allow that rounding.
 """
 
 from __future__ import annotations

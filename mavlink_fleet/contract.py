@@ -92,8 +92,9 @@ PORT_STANDIN_BASE = 14800  # stand-in autopilot of UAV i (inside the physics pro
 # NAMED_VALUE_FLOAT names (at most 10 characters)
 NAME_TENSION_PREFIX = "tens"  # physics (100.1): "tens<i>", wire i's tension, N
 # physics (100.1): "slack<i>", the time wire i has been slack since the physics' t = 0, s,
-# counted at the physics step (the world's count, as the in-process runner's); float32 carries
-# it to within 1 ms for 4.5 hours (half its spacing is under 0.5 ms below 8192 s)
+# counted at the physics step (the world's count, as the in-process runner's). As float32 it is
+# rounded by half a spacing at most: 0.24 ms below 8192 s, 0.49 ms below 16384 s, so the
+# difference of two reports is good to a 1 ms step for 4.5 hours of physics time
 NAME_SLACK_PREFIX = "slack"
 NAME_TURBULENCE = "turb_w20"  # physics (100.1): the turbulence W20 it applies, m/s
 NAME_LATE_COMMANDS = "late_cmds"  # physics (100.1), free-running: late motor commands so far

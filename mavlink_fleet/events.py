@@ -26,10 +26,10 @@ Anything else is None: another message type, a source the contract does not name
 message (a system outside 1..n_uavs, another component), a name that is not the contract's
 ("tensX", "tens0", "tens5" with 4 UAVs), a number that is not finite (NaN, inf) or out of its
 range (a negative W20, count or solve time; a slack time beyond its stamp's time since t = 0;
-an integer outside its MAVLink type), a quaternion
-off unit norm, an MPC status code that is none. ``decode`` never raises, whatever the fields of
-the message object hold (bytes or str names, huge integers, None): the guards are here and
-nowhere else. No sockets, no I/O. Vectors are tuples of floats (values, hashable).
+an integer outside its MAVLink type), a quaternion off unit norm, an MPC status code that is
+none. ``decode`` never raises, whatever the fields of the message object hold (bytes or str
+names, huge integers, None): the guards are here and nowhere else. No sockets, no I/O. Vectors
+are tuples of floats (values, hashable).
 """
 
 from __future__ import annotations
