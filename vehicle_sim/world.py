@@ -12,6 +12,7 @@ import numpy as np
 from vehicle_sim import dynamics as dyn
 from vehicle_sim.atmosphere import Atmosphere, AtmosphereConfig
 from vehicle_sim.params import WorldConfig
+from vehicle_sim.statics import StaticTensions, least_squares_tensions, solve_static_tensions
 
 
 @dataclass(frozen=True)
@@ -259,27 +260,85 @@ def _checked(value: np.ndarray | None, shape: tuple[int, ...], name: str) -> np.
     return arr
 
 
-def static_wire_tensions_n(config: WorldConfig, initial: InitialState) -> np.ndarray:
-    """Tensions (M,) that hold the payload at rest under gravity: sum_i T_i Lhat_i = m_l g e_z.
+def _at_length(lengths_m: np.ndarray, wire_length_m: float) -> np.ndarray:
+    """(M,) bool: the wires long enough to be taut (to 1e-9 relative, the rounding of a
+    position built from d by a square root)."""
+    return lengths_m >= wire_length_m * (1 - 1e-9)
 
-    The least-norm solution of those 3 equations in M unknowns; for the paper's symmetric
-    formation it is the closed form T = m_l g d_wire / (M h), h the payload's drop below the UAVs.
+
+def _wire_directions(initial: InitialState) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors (M, 3) from the payload to each UAV, and the wire lengths (M,) m."""
+    lvec = np.asarray(initial.uav_position_ned_m, dtype=float) - np.asarray(
+        initial.payload_position_ned_m, dtype=float)
+    lengths = np.linalg.norm(lvec, axis=1)
+    return lvec / lengths[:, None], lengths
+
+
+def static_tensions(config: WorldConfig, initial: InitialState) -> StaticTensions:
+    """The least-norm non-negative tensions (M,) N that hold the payload at rest under gravity,
+    sum_i T_i Lhat_i + m_l g e_z = 0, and the net force (3,) N NED they leave on it (zero to
+    rounding at an equilibrium; ``vehicle_sim.statics``). Only wires at their length can pull.
+
+    For the paper's symmetric formation T = m_l g d_wire / (M h), h the payload's drop below
+    the UAVs. Without a payload: zeros, nothing left over.
     """
-    lvec = np.asarray(initial.uav_position_ned_m) - np.asarray(initial.payload_position_ned_m)
-    lhat = lvec / np.linalg.norm(lvec, axis=1)[:, None]
+    m = config.n_uavs
+    if not config.has_payload:
+        return StaticTensions(np.zeros(m), np.zeros(3))
+    lhat, lengths = _wire_directions(initial)
+    pulls = _at_length(lengths, config.wires.length_m)
     weight = np.array([0.0, 0.0, config.payload.mass_kg * config.gravity_m_s2])
-    # payload: m_l g e_z + sum_i T_i Lhat_i = 0 has Lhat pointing up to the UAVs (z < 0)
-    tensions, *_ = np.linalg.lstsq(lhat.T, -weight, rcond=None)
-    return tensions if config.has_payload else np.zeros(config.n_uavs)
+    sol = solve_static_tensions(lhat[pulls], weight)
+    tension = np.zeros(m)
+    tension[pulls] = sol.tension_n
+    return StaticTensions(tension, sol.residual_ned_n)
+
+
+def static_wire_tensions_n(config: WorldConfig, initial: InitialState) -> np.ndarray:
+    """``static_tensions``' tensions (M,) N; ValueError, saying why, if they leave more than
+    ``statics.RESIDUAL_TOL_N`` unbalanced (the state is no static equilibrium)."""
+    sol = static_tensions(config, initial)
+    if not sol.is_equilibrium:
+        raise ValueError(_no_equilibrium_message(config, initial, sol))
+    return sol.tension_n
+
+
+def _no_equilibrium_message(config: WorldConfig, initial: InitialState,
+                            sol: StaticTensions) -> str:
+    lhat, lengths = _wire_directions(initial)
+    pulls = _at_length(lengths, config.wires.length_m)
+    weight_n = config.payload.mass_kg * config.gravity_m_s2
+    why = [f"not a static equilibrium: no non-negative wire tensions hold the payload's "
+           f"{weight_n:.4g} N weight, {sol.residual_n:.4g} N stays unbalanced (net force "
+           f"{np.array2string(sol.residual_ned_n, precision=4)} N NED on the payload)"]
+    if not np.all(pulls):
+        why.append(f"wires {[int(i) + 1 for i in np.flatnonzero(~pulls)]} are shorter than "
+                   f"wires.length_m and cannot pull")
+    if np.any(pulls):
+        a = lhat[pulls].T
+        b = np.array([0.0, 0.0, -weight_n])
+        t_ls = least_squares_tensions(a, b)
+        k = int(np.argmin(t_ls))
+        if t_ls[k] < 0.0:
+            wire = int(np.flatnonzero(pulls)[k]) + 1
+            why.append(f"least squares would need wire {wire} to push ({t_ls[k]:.4g} N)")
+        else:
+            left = float(np.linalg.norm(a @ t_ls - b))
+            why.append(f"no tensions, not even pushing ones, balance it (least squares "
+                       f"leaves {left:.4g} N)")
+    why.append("the payload's horizontal position must lie inside the convex hull of the "
+               "UAVs' horizontal positions")
+    return "; ".join(why)
 
 
 def equilibrium_hover(config: WorldConfig, initial: InitialState) -> InitialState:
     """The same bodies at rest in exact static equilibrium: each UAV tilted so that its thrust
-    balances its weight plus its wire's pull, rotors at the speed that gives that thrust."""
+    balances its weight plus its wire's pull, rotors at the speed that gives that thrust.
+    ValueError if no non-negative tensions can hold the payload there (static_wire_tensions_n).
+    """
     m = config.n_uavs
     tensions = static_wire_tensions_n(config, initial)
-    lvec = np.asarray(initial.uav_position_ned_m) - np.asarray(initial.payload_position_ned_m)
-    lhat = lvec / np.linalg.norm(lvec, axis=1)[:, None]
+    lhat, _ = _wire_directions(initial)
     quats = np.zeros((m, 4))
     rotors = np.zeros((m, 4))
     weight = np.array([0.0, 0.0, config.vehicle.mass_kg * config.gravity_m_s2])
