@@ -38,14 +38,43 @@ class WorldState:
 
 @dataclass(frozen=True)
 class InitialState:
-    """Where the bodies start; rotor speeds default to hover."""
+    """Where the bodies start (arrays as in WorldState). None: zero velocities and body rates,
+    level attitude, rotors at hover speed, no slack time.
+
+    ``wire_taut`` and ``wire_tension_n`` given together mark a settled snapshot
+    (``InitialState.of(world.state())``): ``World.reset`` takes it as it is, bit for bit.
+    Without them reset settles the state itself: the wires at their length are taut, projected
+    to it, and their tensions computed.
+    """
 
     uav_position_ned_m: np.ndarray  # (M, 3)
     payload_position_ned_m: np.ndarray  # (3,)
-    uav_velocity_ned_m_s: np.ndarray | None = None
-    payload_velocity_ned_m_s: np.ndarray | None = None
-    uav_quat_wxyz: np.ndarray | None = None
-    rotor_speed_rad_s: np.ndarray | None = None
+    uav_velocity_ned_m_s: np.ndarray | None = None  # (M, 3)
+    payload_velocity_ned_m_s: np.ndarray | None = None  # (3,)
+    uav_quat_wxyz: np.ndarray | None = None  # (M, 4) body FRD -> NED
+    rotor_speed_rad_s: np.ndarray | None = None  # (M, 4)
+    uav_rate_frd_rad_s: np.ndarray | None = None  # (M, 3)
+    time_s: float = 0.0  # a whole number of physics steps
+    slack_time_s: np.ndarray | None = None  # (M,)
+    wire_taut: np.ndarray | None = None  # (M,) bool
+    wire_tension_n: np.ndarray | None = None  # (M,)
+
+    @classmethod
+    def of(cls, state: WorldState) -> InitialState:
+        """All of a snapshot (copies), for ``World.reset`` to restore it exactly."""
+        return cls(
+            uav_position_ned_m=state.uav_position_ned_m.copy(),
+            payload_position_ned_m=state.payload_position_ned_m.copy(),
+            uav_velocity_ned_m_s=state.uav_velocity_ned_m_s.copy(),
+            payload_velocity_ned_m_s=state.payload_velocity_ned_m_s.copy(),
+            uav_quat_wxyz=state.uav_quat_wxyz.copy(),
+            rotor_speed_rad_s=state.rotor_speed_rad_s.copy(),
+            uav_rate_frd_rad_s=state.uav_rate_frd_rad_s.copy(),
+            time_s=state.time_s,
+            slack_time_s=state.slack_time_s.copy(),
+            wire_taut=state.wire_taut.copy(),
+            wire_tension_n=state.wire_tension_n.copy(),
+        )
 
 
 def formation_initial_state(
@@ -119,32 +148,14 @@ class World:
 
     # -- set-up -------------------------------------------------------------------------
     def reset(self, initial: InitialState) -> None:
+        """Put the bodies where ``initial`` says (see InitialState: a settled snapshot is taken
+        as it is, anything else is settled here)."""
         m = self.config.n_uavs
         pos = _checked(initial.uav_position_ned_m, (m, 3), "initial.uav_position_ned_m")
         load = _checked(initial.payload_position_ned_m, (3,), "initial.payload_position_ned_m")
-        vel = _checked(initial.uav_velocity_ned_m_s, (m, 3), "initial.uav_velocity_ned_m_s")
-        lvel = _checked(initial.payload_velocity_ned_m_s, (3,), "initial.payload_velocity_ned_m_s")
-        quat = _checked(initial.uav_quat_wxyz, (m, 4), "initial.uav_quat_wxyz")
-        if initial.uav_quat_wxyz is None:
-            quat[:, 0] = 1.0
-        norms = np.linalg.norm(quat, axis=1)
-        if np.any(norms < 1e-9):
-            raise ValueError("initial.uav_quat_wxyz has a zero quaternion")
-        quat = quat / norms[:, None]
         rotor = _checked(initial.rotor_speed_rad_s, (m, 4), "initial.rotor_speed_rad_s")
         if initial.rotor_speed_rad_s is None:
             rotor[:] = self.config.hover_rotor_speed_rad_s()
-        y = self._y
-        for i in range(m):
-            b = dyn.UAV_STRIDE * i
-            y[b + dyn.OFF_POS : b + dyn.OFF_POS + 3] = pos[i]
-            y[b + dyn.OFF_VEL : b + dyn.OFF_VEL + 3] = vel[i]
-            y[b + dyn.OFF_QUAT : b + dyn.OFF_QUAT + 4] = quat[i]
-            y[b + dyn.OFF_RATE : b + dyn.OFF_RATE + 3] = 0.0
-            y[b + dyn.OFF_ROTOR : b + dyn.OFF_ROTOR + 4] = rotor[i]
-        lo = dyn.UAV_STRIDE * m
-        y[lo : lo + 3] = load
-        y[lo + 3 : lo + 6] = lvel
         lengths = np.linalg.norm(pos - load, axis=1)
         d = self.config.wires.length_m
         if self.config.has_payload and np.any(lengths > d * (1 + 1e-6)):
@@ -153,15 +164,59 @@ class World:
                 f"initial state: wire {i + 1} is {lengths[i]:.6f} m long, longer than "
                 f"wires.length_m = {d} m"
             )
-        self._taut[:] = (lengths >= d * (1 - 1e-9)) & self.config.has_payload
-        self._slack[:] = 0.0
-        self._cmd[:] = rotor
-        self._t = 0.0
-        self._n_steps = 0
+        snapshot = _settled_wires(initial, lengths, d, self.config.has_payload)
+        n_steps = self._whole_steps(initial.time_s)
+        slack = _checked(initial.slack_time_s, (m,), "initial.slack_time_s")
+        if np.any(slack < 0.0):
+            raise ValueError("initial.slack_time_s has negative values")
+        self._write_bodies(initial, pos, load, rotor)  # checks its inputs before writing
+        self._n_steps = n_steps
+        self._t = n_steps * self.config.dt_s
+        self._slack[:] = slack
+        self._cmd[:] = rotor  # hold the rotors at their speed until commanded
+        if snapshot is not None:
+            # settled already: settle is not idempotent to the last bit (its Gauss-Newton
+            # projection moves positions by ~1e-16 m), so settling again would not restore it
+            self._taut[:], self._tension[:] = snapshot
+            return
+        self._taut[:] = _at_length(lengths, d) & self.config.has_payload
         # project the wires to length and compute the tensions of the initial state
-        dyn.settle_now(self._y, 0.0, self._cmd, self._vp, self._ws, self.external_force_ned_n,
+        dyn.settle_now(self._y, self._t, self._cmd, self._vp, self._ws, self.external_force_ned_n,
                        self._taut, self._slack, self._tension, self.atmosphere.table,
                        self.atmosphere.scalars)
+
+    def _whole_steps(self, time_s: float) -> int:
+        """time_s (s) as a count of physics steps; it must be a whole number of them."""
+        rate = self.config.physics_rate_hz
+        if not (math.isfinite(time_s) and time_s >= 0.0):
+            raise ValueError(f"initial.time_s = {time_s!r} must be finite and >= 0")
+        n = round(time_s * rate)
+        if abs(n - time_s * rate) > 1e-6:
+            raise ValueError(f"initial.time_s = {time_s!r} is not a whole number of physics "
+                             f"steps of {self.config.dt_s} s")
+        return n
+
+    def _write_bodies(self, initial: InitialState, pos: np.ndarray, load: np.ndarray,
+                      rotor: np.ndarray) -> None:
+        """The bodies' positions, velocities, attitudes, rates and rotor speeds into the state
+        vector."""
+        m = self.config.n_uavs
+        vel = _checked(initial.uav_velocity_ned_m_s, (m, 3), "initial.uav_velocity_ned_m_s")
+        lvel = _checked(initial.payload_velocity_ned_m_s, (3,), "initial.payload_velocity_ned_m_s")
+        quat = _checked(initial.uav_quat_wxyz, (m, 4), "initial.uav_quat_wxyz")
+        if initial.uav_quat_wxyz is None:
+            quat[:, 0] = 1.0
+        quat = _unit_quaternions(quat)
+        rate = _checked(initial.uav_rate_frd_rad_s, (m, 3), "initial.uav_rate_frd_rad_s")
+        u = self._y[: dyn.UAV_STRIDE * m].reshape(m, dyn.UAV_STRIDE)
+        u[:, dyn.OFF_POS : dyn.OFF_POS + 3] = pos
+        u[:, dyn.OFF_VEL : dyn.OFF_VEL + 3] = vel
+        u[:, dyn.OFF_QUAT : dyn.OFF_QUAT + 4] = quat
+        u[:, dyn.OFF_RATE : dyn.OFF_RATE + 3] = rate
+        u[:, dyn.OFF_ROTOR : dyn.OFF_ROTOR + 4] = rotor
+        lo = dyn.UAV_STRIDE * m
+        self._y[lo : lo + 3] = load
+        self._y[lo + 3 : lo + 6] = lvel
 
     def set_atmosphere(self, atmosphere: Atmosphere) -> None:
         """Swap the air (e.g. a user changed W20 while flying); the state is kept."""
@@ -260,10 +315,50 @@ def _checked(value: np.ndarray | None, shape: tuple[int, ...], name: str) -> np.
     return arr
 
 
+def _unit_quaternions(quat: np.ndarray) -> np.ndarray:
+    """Rows of quat (M, 4) scaled to unit length; rows already unit to 1e-12 are kept as they
+    are, because a snapshot's quaternions are unit to rounding and dividing them by a norm of
+    1 +- 1 ulp would change their last bits."""
+    norms = np.linalg.norm(quat, axis=1)
+    if np.any(norms < 1e-9):
+        raise ValueError("initial.uav_quat_wxyz has a zero quaternion")
+    off = np.abs(norms - 1.0) > 1e-12
+    quat[off] /= norms[off, None]
+    return quat
+
+
 def _at_length(lengths_m: np.ndarray, wire_length_m: float) -> np.ndarray:
     """(M,) bool: the wires long enough to be taut (to 1e-9 relative, the rounding of a
     position built from d by a square root)."""
     return lengths_m >= wire_length_m * (1 - 1e-9)
+
+
+def _settled_wires(initial: InitialState, lengths_m: np.ndarray, wire_length_m: float,
+                   has_payload: bool) -> tuple[np.ndarray, np.ndarray] | None:
+    """(taut (M,) bool, tension (M,) N) of a settled snapshot, checked; None if ``initial``
+    is not one (neither given)."""
+    taut, tension = initial.wire_taut, initial.wire_tension_n
+    if taut is None and tension is None:
+        return None
+    if taut is None or tension is None:
+        raise ValueError("initial.wire_taut and initial.wire_tension_n go together (a settled "
+                         "snapshot, InitialState.of): give both or neither")
+    m = lengths_m.shape[0]
+    taut = np.asarray(taut)
+    if taut.shape != (m,) or taut.dtype != np.bool_:
+        raise ValueError(f"initial.wire_taut must be (M,) = ({m},) bool, not {taut.dtype} "
+                         f"{taut.shape}")
+    tension = _checked(tension, (m,), "initial.wire_tension_n")
+    if np.any(tension < 0.0) or np.any(tension[~taut] != 0.0):
+        raise ValueError("initial.wire_tension_n must be >= 0, and 0 on every slack wire")
+    if not has_payload and np.any(taut):
+        raise ValueError("initial.wire_taut: a world without a payload has no taut wire")
+    short = taut & (np.abs(lengths_m - wire_length_m) > 1e-6 * wire_length_m)
+    if np.any(short):
+        i = int(np.argmax(short))
+        raise ValueError(f"initial.wire_taut: wire {i + 1} is marked taut but is "
+                         f"{lengths_m[i]:.6f} m long, not wires.length_m = {wire_length_m} m")
+    return taut.copy(), tension
 
 
 def _wire_directions(initial: InitialState) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,5 @@
-"""Static equilibria that are equilibria (issue 15, defect 3)."""
+"""Static equilibria that are equilibria, and snapshots that restore exactly (issue 15, defect 3
+and "Also")."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from vehicle_sim.statics import RESIDUAL_TOL_N
 from vehicle_sim.world import (
     InitialState,
     World,
+    WorldState,
     equilibrium_hover,
     formation_initial_state,
     static_tensions,
@@ -224,3 +226,84 @@ def test_a_slack_wire_carries_nothing_in_the_statics():
     assert sol.tension_n[1] == 0.0 and not sol.is_equilibrium
     with pytest.raises(ValueError, match=r"wires \[2\] are shorter"):
         static_wire_tensions_n(cfg, slack)
+
+
+# -- snapshots ----------------------------------------------------------------------------------
+def _assert_states_bitwise_equal(a: WorldState, b: WorldState) -> None:
+    for f in dataclasses.fields(WorldState):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and x.shape == y.shape, f.name
+            assert x.tobytes() == y.tobytes(), (f.name, x - y if x.dtype != bool else (x, y))
+        else:
+            assert x == y, (f.name, x, y)
+
+
+def _manoeuvre() -> tuple[World, np.ndarray]:
+    """Four UAVs in hover, about to get differential thrust on UAVs 2 and 3 (they will roll,
+    pitch and yaw: commands (M, 4) returned) while UAV 1 is pushed toward the payload (its wire
+    goes slack)."""
+    cfg = WorldConfig()
+    init = equilibrium_hover(cfg, formation_initial_state(cfg, radius_m=5.0))
+    world = World(cfg, init, atmosphere=_still_air())
+    lv = init.uav_position_ned_m[0] - init.payload_position_ned_m
+    world.external_force_ned_n[0] = -8.0 * lv / np.linalg.norm(lv)
+    cmd = init.rotor_speed_rad_s / cfg.vehicle.rotor_speed_max_rad_s
+    cmd[1] *= [1.01, 1.01, 0.99, 0.99]
+    cmd[2] *= [1.02, 0.98, 1.0, 1.0]
+    return world, cmd
+
+
+def test_state_round_trips_through_reset_bitwise_and_steps_on_identically():
+    first, cmd = _manoeuvre()
+    cfg = first.config
+    second = World(cfg, formation_initial_state(cfg), atmosphere=_still_air())
+    # restored at every 10 ms of the manoeuvre: settling a state again moves its positions by
+    # ~1e-16 m at some instants and not at others, so one instant would prove little
+    for _ in range(30):
+        first.step(cmd, 0.01)
+        second.reset(InitialState.of(first.state()))
+        _assert_states_bitwise_equal(second.state(), first.state())
+    s1 = first.state()
+    # what makes the round trip mean something: turning bodies and a slack wire
+    assert np.max(np.abs(s1.uav_rate_frd_rad_s)) > 0.1
+    assert not s1.wire_taut[0] and s1.slack_time_s[0] > 0.2 and np.all(s1.wire_taut[1:])
+    # 1 s more of the same commands in still air, the push let go: UAV 1's tilted thrust
+    # takes it back out and its wire snaps taut again
+    first.external_force_ned_n[:] = 0.0
+    taut_1 = []
+    for _ in range(100):
+        first.step(cmd, 0.01)
+        second.step(cmd, 0.01)
+        _assert_states_bitwise_equal(second.state(), first.state())
+        taut_1.append(bool(first.state().wire_taut[0]))
+    s2 = first.state()
+    assert np.max(np.abs(s2.uav_position_ned_m - s1.uav_position_ned_m)) > 0.1  # it moved
+    assert any(taut_1), "wire 1 never snapped taut: the snap path went untested"
+    print(f"round trip at t = {s1.time_s} s (rates up to "
+          f"{np.max(np.abs(s1.uav_rate_frd_rad_s)):.3f} rad/s, wire 1 slack "
+          f"{s1.slack_time_s[0]:.3f} s), then 1 s on: bitwise equal at 100 checks; wire 1 "
+          f"first taut again at t = {s1.time_s + 0.01 * (taut_1.index(True) + 1):.2f} s")
+
+
+def test_body_rates_of_an_initial_state_are_kept():
+    cfg = WorldConfig(n_uavs=2)
+    init = equilibrium_hover(cfg, formation_initial_state(cfg, radius_m=3.0))
+    rate = np.array([[0.5, -0.25, 2.0], [0.0, 1.0, -3.0]])
+    world = World(cfg, dataclasses.replace(init, uav_rate_frd_rad_s=rate),
+                  atmosphere=_still_air())
+    assert world.state().uav_rate_frd_rad_s.tobytes() == rate.tobytes()
+
+
+def test_inconsistent_snapshots_are_refused():
+    world, cmd = _manoeuvre()
+    world.step(cmd, 0.3)
+    snap = InitialState.of(world.state())
+    with pytest.raises(ValueError, match="give both or neither"):
+        world.reset(dataclasses.replace(snap, wire_tension_n=None))
+    taut = snap.wire_taut.copy()
+    taut[0] = True  # wire 1 is slack, shorter than its length
+    with pytest.raises(ValueError, match="wire 1 is marked taut"):
+        world.reset(dataclasses.replace(snap, wire_taut=taut))
+    with pytest.raises(ValueError, match="whole number of physics steps"):
+        world.reset(dataclasses.replace(snap, time_s=snap.time_s + 1e-4))
