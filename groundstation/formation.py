@@ -103,9 +103,19 @@ class FormationParams:
     @property
     def min_angular_gap_rad(self) -> float:
         """Smallest angle between two neighbouring UAV directions alpha_i (<= 2 pi / M <= pi)."""
+        return float(self._angular_gaps_rad().min())
+
+    @property
+    def max_angular_gap_rad(self) -> float:
+        """Largest angle between two neighbouring UAV directions alpha_i (>= 2 pi / M); above
+        pi every UAV is on one side of the payload, which then cannot hang at rest below the
+        formation's centre."""
+        return float(self._angular_gaps_rad().max())
+
+    def _angular_gaps_rad(self) -> NDArray[np.float64]:
+        """(M,) angles between neighbouring UAV directions, going round once (sum 2 pi)."""
         a = np.sort(np.mod(np.asarray(self.angles_rad, dtype=float), 2.0 * math.pi))
-        gaps = np.diff(np.concatenate([a, [a[0] + 2.0 * math.pi]]))
-        return float(gaps.min())
+        return np.diff(np.concatenate([a, [a[0] + 2.0 * math.pi]]))
 
     @property
     def directions_ne(self) -> NDArray[np.float64]:

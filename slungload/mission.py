@@ -27,6 +27,10 @@ formation.wire_length_m come from [world], [vehicle] and [wires]; planner.dt_s a
 planner.horizon_n from [mpc]. Derived unless set: formation.safety_distance_m (delta, from the
 onboard tube: ``delta_from_tube``), the planner's region Z (the position part of the onboard
 X^ = X - eps), inner.payload_share_kg (m_l / M).
+
+A formation that cannot hold the payload at rest at the start is refused, naming
+formation.angles_rad: every gap between consecutive angles must be at most pi. The check is
+the world's own equilibrium solve of the start (``hover_start``, what make_world builds from).
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ from onboard.inner_loop import InnerLoopParams
 from onboard.mpc_params import MpcParams
 from vehicle_sim.atmosphere import AtmosphereConfig
 from vehicle_sim.params import PayloadParams, WireParams, WorldConfig
+from vehicle_sim.world import InitialState, equilibrium_hover, formation_initial_state
 
 BUILTIN = ("paper-obstacles", "klausen-circle")
 
@@ -230,6 +235,43 @@ def tube_geometry(mpc: MpcParams) -> tuple[float, np.ndarray, np.ndarray]:
     return position_extent_m(sets.epsilon), np.array([lo[0], lo[2]]), np.array([hi[0], hi[2]])
 
 
+def start_state(world: WorldConfig, flight: FlightParams,
+                formation: FormationParams) -> InitialState:
+    """The bodies at a mission's start, before their hover attitude: the payload at
+    flight.start_ne_m, the UAVs level at flight.altitude_m around it at the formation's angles,
+    flight.start_l_m away horizontally, wires taut."""
+    return formation_initial_state(
+        world, payload_ne_m=flight.start_ne_m, altitude_m=flight.altitude_m,
+        radius_m=flight.start_l_m, angles_rad=np.array(formation.angles_rad))
+
+
+def hover_start(world: WorldConfig, flight: FlightParams,
+                formation: FormationParams) -> InitialState:
+    """``start_state`` at rest in static equilibrium: what every run's world starts from.
+    ValueError if the formation cannot hold the payload there."""
+    return equilibrium_hover(world, start_state(world, flight, formation))
+
+
+def _check_hover(ctx: _Context, world: WorldConfig, flight: FlightParams,
+                 formation: FormationParams) -> None:
+    """Refuse a start the payload cannot hang at rest in, by the same two steps as
+    ``hover_start`` (the world's own equilibrium solve), so that load and run never disagree."""
+    try:
+        start = start_state(world, flight, formation)
+    except ValueError as exc:
+        raise ctx.error("mission.flight", "start_l_m", f"flight.start_l_m: {exc}") from None
+    try:
+        equilibrium_hover(world, start)
+    except ValueError as exc:
+        raise ctx.error(
+            "mission.formation", "angles_rad",
+            f"formation.angles_rad = {formation.angles_rad!r} cannot hold the payload in hover "
+            f"at the start: every gap between consecutive formation angles must be at most pi "
+            f"(the largest here is {formation.max_angular_gap_rad:.4g} rad), i.e. the payload "
+            f"below the formation's centre must lie in the convex hull of the UAVs; the "
+            f"world's equilibrium solve says: {exc}") from None
+
+
 def parse_mission(text: str, path: str = "<mission>") -> Mission:
     """Build a Mission from TOML text; raise MissionError naming the bad field."""
     ctx = _Context(path, text)
@@ -286,6 +328,7 @@ def parse_mission(text: str, path: str = "<mission>") -> Mission:
         form_table["safety_distance_m"] = delta_from_tube(
             extent, float(np.max(mpc.delta_z_half_width_m)))
     formation = _build(FormationParams, form_table, "mission.formation", ctx, fixed=fixed_form)
+    _check_hover(ctx, world, flight, formation)
 
     zones_raw = doc.get("zones", [])
     if not isinstance(zones_raw, list):

@@ -23,11 +23,11 @@ from groundstation.planner import ReferencePlanner
 from groundstation.reference_source import PlannerSource, TrajectorySource
 from groundstation.run_series import OuterRecorder, RunSeries
 from onboard.control_loop import ControlLoop
-from slungload.mission import Mission
+from slungload.mission import Mission, hover_start
 from slungload.mission_end import MissionJudge
 from vehicle_sim import dynamics as dyn
 from vehicle_sim.atmosphere import Atmosphere
-from vehicle_sim.world import World, equilibrium_hover, formation_initial_state
+from vehicle_sim.world import World
 
 
 def make_source(mission: Mission):
@@ -41,13 +41,11 @@ def make_source(mission: Mission):
 
 
 def make_world(mission: Mission) -> World:
-    cfg = mission.world
-    init = formation_initial_state(
-        cfg, payload_ne_m=mission.flight.start_ne_m, altitude_m=mission.flight.altitude_m,
-        radius_m=mission.flight.start_l_m, angles_rad=np.array(mission.formation.angles_rad))
+    # hover_start is the same solve parse_mission checked the formation by
+    init = hover_start(mission.world, mission.flight, mission.formation)
     air = Atmosphere(mission.atmosphere, duration_s=mission.air_duration_s,
                      seed=mission.seed)
-    return World(cfg, equilibrium_hover(cfg, init), atmosphere=air)
+    return World(mission.world, init, atmosphere=air)
 
 
 class Recorder:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from slungload.mission import (
@@ -106,3 +107,47 @@ def test_a_lockstep_wait_shorter_than_the_heartbeat_timeout_is_refused():
         FailsafeParams(lockstep_wait_s=3.0)
     with pytest.raises(ValueError, match=r"failsafe.heartbeat_timeout_s = 0.1 is out of range"):
         FailsafeParams(heartbeat_timeout_s=0.1)
+
+
+def _formation_mission(n_uavs: int, angles: str) -> str:
+    """BASE flown by n_uavs UAVs at the formation angles (a TOML array, rad)."""
+    return BASE.replace("[wires]", f"[world]\nn_uavs = {n_uavs}\n[wires]").replace(
+        "l_max_m = 5.0", f"l_max_m = 5.0\nangles_rad = {angles}")
+
+
+def test_a_one_sided_formation_is_refused_at_load_naming_the_field(tmp_path: Path):
+    """Angles 0, 0.8, 1.6 rad put all three UAVs on one side of the payload (a 4.68 rad gap):
+    no pulling wires can hold it at rest at the start."""
+    text = _formation_mission(3, "[0.0, 0.8, 1.6]")
+    path = tmp_path / "one-sided.toml"
+    path.write_text(text)
+    with pytest.raises(MissionError) as info:
+        load_mission(str(path))
+    msg = str(info.value)
+    line = text.splitlines().index("angles_rad = [0.0, 0.8, 1.6]") + 1
+    assert msg.startswith(f"{path}:{line}: formation.angles_rad = (0.0, 0.8, 1.6)"), msg
+    assert "must be at most pi (the largest here is 4.683 rad)" in msg
+    assert "convex hull" in msg and "wire 2 to push" in msg
+
+
+@pytest.mark.parametrize(("angles", "accepted"), [
+    ("[0.0, 3.141592653589793]", True),  # a gap of exactly pi: the payload between the two
+    ("[0.0, 3.0]", False),  # gaps of 3.0 and 3.28 rad
+    ("[0.0, 3.3]", False),  # 3.3 and 2.98
+])
+def test_two_uavs_hold_the_payload_only_opposite_each_other(angles, accepted):
+    text = _formation_mission(2, angles)
+    if not accepted:
+        with pytest.raises(MissionError, match=r"formation\.angles_rad .* at most pi"):
+            parse_mission(text, "two.toml")
+        return
+    from slungload.runner import make_world
+    from vehicle_sim.world import InitialState, static_tensions
+
+    mission = parse_mission(text, "two.toml")
+    world = make_world(mission)
+    s = world.state()
+    sol = static_tensions(mission.world, InitialState.of(s))
+    assert sol.residual_n < 1e-12
+    np.testing.assert_allclose(s.wire_tension_n, sol.tension_n, rtol=1e-12)
+    assert np.all(s.wire_tension_n > 1.0)
