@@ -19,6 +19,12 @@ import scipy.optimize
 # the rounding of forces of a few hundred N (1e-13 N), far below anything that moves a body.
 RESIDUAL_TOL_N = 1e-9
 
+# Singular values of the wire matrix below this fraction of the largest are taken as zero: wire
+# directions that differ by less than 1e-12 rad are one direction for a 1e3 N force at the
+# 1e-9 N tolerance, and keeping them would make the solves ill-conditioned as (d / r)^2
+# (r the UAVs' horizontal distance from the payload, d the wire length).
+_RCOND = 1e-12
+
 
 @dataclass(frozen=True)
 class StaticTensions:
@@ -63,13 +69,6 @@ def least_squares_tensions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     of a weaker than ``_RCOND`` relative are dropped (numerically the same wire direction)."""
     t, *_ = np.linalg.lstsq(a, b, rcond=_RCOND)
     return t
-
-
-# Singular values of the wire matrix below this fraction of the largest are taken as zero: wire
-# directions that differ by less than 1e-12 rad are one direction for a 1e3 N force at the
-# 1e-9 N tolerance, and keeping them would make the solves ill-conditioned as (d / r)^2
-# (r the UAVs' horizontal distance from the payload, d the wire length).
-_RCOND = 1e-12
 
 
 def least_norm_nonnegative(a: np.ndarray, b: np.ndarray, max_iter: int = 100) -> np.ndarray | None:
