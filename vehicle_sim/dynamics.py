@@ -483,7 +483,10 @@ def settle(
         if taut[i] and not active[i]:
             taut[i] = False
         if taut[i]:
-            tension[i] = -mu[i] * math.sqrt(lvec[i, 0] ** 2 + lvec[i, 1] ** 2 + lvec[i, 2] ** 2)
+            # a wire at zero tension may come out at -1e-15 N by rounding (within wire_lcp's
+            # tolerance): it carries nothing, not a push
+            tension[i] = max(0.0, -mu[i] * math.sqrt(lvec[i, 0] ** 2 + lvec[i, 1] ** 2
+                                                     + lvec[i, 2] ** 2))
         else:
             tension[i] = 0.0
             slack_time[i] += dt
