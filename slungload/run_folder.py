@@ -8,11 +8,14 @@ import threading
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from groundstation.run_series import RunSeries
 from slungload import atomic_file
-from slungload.figures import draw_run
+from slungload.figures import BETA_MEANING, draw_run, reference_paths_figure, save_figure
 from slungload.mission import Mission, mission_to_toml
+
+BETA_STUDY_NAME = "beta_study.png"
 
 
 def run_meta(mission: Mission) -> dict:
@@ -43,7 +46,7 @@ def write_run(out_dir: Path, mission: Mission, metrics: dict, series: RunSeries,
     atomic_file.write_text(out / "metrics.json", json.dumps(doc, indent=2) + "\n")
     draw_run(series, meta, out)
     if mission.planner is not None:
-        draw_beta_study(mission, out / "beta_study.png",
+        draw_beta_study(mission, out / BETA_STUDY_NAME,
                         paths=beta.result() if beta is not None else None)
     return out
 
@@ -93,16 +96,21 @@ class BetaPathsAhead:
         return self._paths
 
 
+def beta_study_figure(mission: Mission, paths: dict[str, np.ndarray]) -> Figure:
+    """Figure 7 of the paper: the planner's reference paths for each beta over the zones."""
+    zones = [(np.asarray(z.centre_ne_m), z.radius_m) for z in mission.zones]
+    return reference_paths_figure(
+        paths, zones, mission.world.vehicle.radius_m, mission.formation.safety_distance_m,
+        f"{mission.name}: the planner's payload reference path\n"
+        "for two weights beta (paper Fig. 7)", legend_title=BETA_MEANING)
+
+
 def draw_beta_study(mission: Mission, out: Path,
                     paths: dict[str, np.ndarray] | None = None) -> Path:
-    """Figure 7 of the paper: the reference paths for beta = 1e-3 and 1e-5 over the zones
-    (``paths``: ``beta_paths(mission)`` if already planned)."""
-    from slungload.figures import draw_reference_paths
-
-    zones = [(np.asarray(z.centre_ne_m), z.radius_m) for z in mission.zones]
-    return draw_reference_paths(paths if paths is not None else beta_paths(mission), zones, mission.world.vehicle.radius_m,
-                                mission.formation.safety_distance_m, out,
-                                f"{mission.name}: payload reference paths by beta (Fig. 7)")
+    """``beta_study_figure`` for beta = 1e-3 and 1e-5 saved to ``out`` (``paths``:
+    ``beta_paths(mission)`` if already planned)."""
+    return save_figure(beta_study_figure(mission, paths if paths is not None
+                                         else beta_paths(mission)), Path(out))
 
 
 def load_series(run_dir: Path) -> tuple[RunSeries, dict]:
