@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 from groundstation.run_series import RunSeries
 from slungload import atomic_file
 from slungload.figures import BETA_MEANING, draw_run, reference_paths_figure, save_figure
-from slungload.mission import Mission, mission_to_toml
+from slungload.mission import Mission, load_mission, mission_to_toml
 
 BETA_STUDY_NAME = "beta_study.png"
 
@@ -44,11 +44,19 @@ def write_run(out_dir: Path, mission: Mission, metrics: dict, series: RunSeries,
     if extra:
         doc["extra"] = extra
     atomic_file.write_text(out / "metrics.json", json.dumps(doc, indent=2) + "\n")
-    draw_run(series, meta, out)
-    if mission.planner is not None:
-        draw_beta_study(mission, out / BETA_STUDY_NAME,
-                        paths=beta.result() if beta is not None else None)
+    draw_figures(out, mission, series, meta, beta=beta)
     return out
+
+
+def draw_figures(out_dir: Path, mission: Mission, series: RunSeries, meta: dict,
+                 beta: BetaPathsAhead | None = None) -> list[Path]:
+    """Every figure of a run folder: ``draw_run``'s and, with a planner, the beta study; the
+    one list both a flight and ``slungload report`` draw, so report redraws all of them."""
+    paths = draw_run(series, meta, Path(out_dir))
+    if mission.planner is not None:
+        paths.append(draw_beta_study(mission, Path(out_dir) / BETA_STUDY_NAME,
+                                     paths=beta.result() if beta is not None else None))
+    return paths
 
 
 def beta_paths(mission: Mission, betas=(1e-3, 1e-5)) -> dict[str, np.ndarray]:
@@ -130,5 +138,11 @@ def load_series(run_dir: Path) -> tuple[RunSeries, dict]:
 
 
 def redraw(run_dir: Path) -> list[Path]:
+    """Draw every figure of a run folder again from its timeseries.npz and mission.toml (the
+    beta study needs the mission's planner and zones); return their paths."""
+    run_dir = Path(run_dir)
     series, meta = load_series(run_dir)
-    return draw_run(series, meta, Path(run_dir))
+    mission_path = run_dir / "mission.toml"
+    if not mission_path.is_file():
+        raise ValueError(f"{run_dir} holds no mission.toml (not a run folder)")
+    return draw_figures(run_dir, load_mission(str(mission_path)), series, meta)

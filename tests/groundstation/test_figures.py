@@ -1,7 +1,11 @@
 """The run folder's figures read (issue 16): what each one draws, read off its matplotlib
-objects."""
+objects, and ``slungload report`` redrawing every figure a run wrote."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,13 +16,14 @@ from groundstation.metrics import tracking_errors_m
 from groundstation.run_series import RunSeries
 from slungload import figures
 from slungload.mission import load_mission
-from slungload.run_folder import beta_study_figure
+from slungload.run_folder import BETA_STUDY_NAME, beta_study_figure
 
 D_UAV_M = 0.3
 META = {"mission": "synthetic", "uav_radius_m": np.array(D_UAV_M),
         "safety_distance_m": np.array(0.6),
         "zone_centre_ne_m": np.array([[20.0, 10.0], [0.0, 30.0]]),
         "zone_radius_m": np.array([3.0, 4.0]), "goal_ne_m": np.array([10.0, 20.0])}
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def synthetic_series(m: int, n_samples: int = 200, seed: int = 0) -> RunSeries:
@@ -158,3 +163,50 @@ def test_beta_study_explains_beta_in_words():
     assert "goal" in explained and "formation" in explained and "beta" in explained
     assert "planner" in ax.get_title() and "reference path" in ax.get_title()
     assert [t.get_text() for t in legend.get_texts()] == ["beta = 0.001", "beta = 1e-05"]
+
+
+# The shortest flight that writes every figure: a planner (so the beta study) and a zone (so
+# the zone distances); the payload hops 10 m east at the formation's full size (~10 s flown).
+SHORT_HOP = """
+name = "short-hop"
+seed = 0
+
+[world]
+n_uavs = 4
+
+[flight]
+start_ne_m = [10.0, 10.0]
+start_l_m = 5.0
+
+[planner]
+goal_ne_m = [10.0, 20.0]
+
+[completion]
+time_limit_s = 40.0
+
+[[zones]]
+centre_ne_m = [22.0, 15.0]
+radius_m = 2.0
+"""
+
+
+def test_report_redraws_every_figure_the_run_wrote(tmp_path: Path):
+    mission = tmp_path / "short-hop.toml"
+    mission.write_text(SHORT_HOP)
+    run = tmp_path / "run"
+    fly = subprocess.run([sys.executable, "-m", "slungload.cli", "simulate", "--mission",
+                          str(mission), "--json", "--out", str(run)],
+                         capture_output=True, text=True, timeout=600)
+    assert fly.returncode == 0, fly.stderr
+    written = sorted(p.name for p in run.glob("*.png"))
+    assert {BETA_STUDY_NAME, "zone_distances.png", *figures.FIGURE_NAMES} == set(written)
+    for p in run.glob("*.png"):
+        p.unlink()
+    rep = subprocess.run([sys.executable, "-m", "slungload.cli", "report", str(run)],
+                         capture_output=True, text=True, timeout=300)
+    assert rep.returncode == 0, rep.stderr
+    assert sorted(p.name for p in run.glob("*.png")) == written
+    assert sorted(Path(line).name for line in rep.stdout.split()) == written
+    for name in written:
+        data = (run / name).read_bytes()
+        assert data.startswith(PNG_SIGNATURE) and len(data) > 1000, name
