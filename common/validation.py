@@ -15,6 +15,23 @@ import numpy as np
 _BOOLS = (bool, np.bool_)
 
 
+def shown(value: object) -> str:
+    """A value as a message writes it: numpy's arrays and scalars as plain Python numbers and
+    lists (``[nan, 10.0]``, not ``array([nan, 10.])`` or ``np.float64(nan)``), the rest as
+    ``repr``."""
+    return repr(_plain(value))
+
+
+def _plain(value: object) -> object:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, list | tuple):
+        return type(value)(_plain(v) for v in value)
+    return value
+
+
 def allowed_range(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> str:
     """The interval as the messages write it: "[0, 10]", "(0, inf)"."""
     left = "(" if lo_open or lo == -math.inf else "["
@@ -35,15 +52,15 @@ def check_number(
     [lo, hi] (open ends where asked)."""
     allowed = allowed_range(lo, hi, lo_open=lo_open, hi_open=hi_open)
     if isinstance(value, _BOOLS):
-        raise ValueError(f"{name} = {value!r} is not a number; allowed range {allowed}")
+        raise ValueError(f"{name} = {shown(value)} is not a number; allowed range {allowed}")
     try:
         v = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r} is not a number; allowed range {allowed}") from None
+        raise ValueError(f"{name} = {shown(value)} is not a number; allowed range {allowed}") from None
     if not math.isfinite(v):
-        raise ValueError(f"{name} = {value!r} is not finite; allowed range {allowed}")
+        raise ValueError(f"{name} = {shown(value)} is not finite; allowed range {allowed}")
     if v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
-        raise ValueError(f"{name} = {value!r} is out of range {allowed}")
+        raise ValueError(f"{name} = {shown(value)} is out of range {allowed}")
     return v
 
 
@@ -71,9 +88,9 @@ def check_int(name: str, value: object, lo: int, hi: int) -> int:
         if isinstance(value, float) and math.isfinite(value) and value.is_integer():
             value = int(value)
         else:
-            raise ValueError(f"{name} = {value!r} is not an integer in [{lo}, {hi}]")
+            raise ValueError(f"{name} = {shown(value)} is not an integer in [{lo}, {hi}]")
     if value < lo or value > hi:
-        raise ValueError(f"{name} = {value!r} is out of range [{lo}, {hi}]")
+        raise ValueError(f"{name} = {shown(value)} is out of range [{lo}, {hi}]")
     return int(value)
 
 
@@ -89,12 +106,12 @@ def check_vector(
 ) -> tuple[float, ...]:
     """The value as a tuple of ``length`` finite numbers, each in [lo, hi]."""
     if isinstance(value, str | bytes):
-        raise ValueError(f"{name} = {value!r} is not a vector of {length} numbers")
+        raise ValueError(f"{name} = {shown(value)} is not a vector of {length} numbers")
     try:
         items = list(value)  # type: ignore[call-overload]
     except TypeError:
-        raise ValueError(f"{name} = {value!r} is not a vector of {length} numbers") from None
+        raise ValueError(f"{name} = {shown(value)} is not a vector of {length} numbers") from None
     if len(items) != length:
-        raise ValueError(f"{name} = {value!r} must have {length} components, not {len(items)}")
+        raise ValueError(f"{name} = {shown(value)} must have {length} components, not {len(items)}")
     return tuple(check_number(f"{name}[{k}]", v, lo, hi, lo_open=lo_open, hi_open=hi_open)
                  for k, v in enumerate(items))

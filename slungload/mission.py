@@ -31,11 +31,19 @@ X^ = X - eps), inner.payload_share_kg (m_l / M).
 A formation that cannot hold the payload at rest at the start is refused, naming
 formation.angles_rad: every gap between consecutive angles must be at most pi. The check is
 the world's own equilibrium solve of the start (``hover_start``, what make_world builds from).
+
+What the zones, the region and the formation decide before any flight is refused at load too,
+naming the field and its line: world.n_uavs outside [2, 64]; the payload's start inside a zone,
+or a UAV's start inside a zone grown by d_UAV (and delta, with a planner: the planner would hold
+it there); with a planner, a goal within completion.goal_radius_m of the start (complete at
+t = 0), inside a zone, or walled off by the zones inside the planner's region
+(``groundstation.free_space`` says how that is decided, and at what resolution).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import re
 import tomllib
 import types
@@ -196,6 +204,8 @@ class _Context:
         """The line of `key = ...` inside the table `where` (e.g. mission.vehicle, or
         mission.zones[2] for the third [[zones]]); None if it cannot be found."""
         lines = self.text.splitlines()
+        if where == "mission" and key and (n := self._header_line(lines, key)):
+            return n
         section = where.split(".", 1)[1] if "." in where else None
         index = 0
         if section is not None and (m := re.fullmatch(r"(.+)\[(\d+)\]", section)):
@@ -216,10 +226,33 @@ class _Context:
                 return n
         return None
 
+    @staticmethod
+    def _header_line(lines: list[str], key: str) -> int | None:
+        """The line of the first header ``[key]``, ``[[key]]`` or ``[key.sub]``: a top-level
+        key written as a section (a mistyped ``[fligth]``)."""
+        for n, line in enumerate(lines, 1):
+            s = line.strip()
+            if s.startswith("[") and re.split(r"[.\]]", s.lstrip("[").strip())[0] == key:
+                return n
+        return None
+
     def error(self, where: str, key: str | None, message: str) -> MissionError:
         line = self.line_of(where, key)
         loc = f"{self.path}:{line}" if line else self.path
         return MissionError(f"{loc}: {message}")
+
+    def error_at(self, places: list[tuple[str, str]], message: str) -> MissionError:
+        """``error`` at the first of (where, key) that the file writes (a field left to its
+        default has no line: the next place, e.g. the zone in the way, gives it)."""
+        for where, key in places:
+            if (line := self.line_of(where, key)) is not None:
+                return MissionError(f"{self.path}:{line}: {message}")
+        return MissionError(f"{self.path}: {message}")
+
+    def zone_line(self, index: int) -> str:
+        """"line N" of the index-th [[zones]] (its centre), or "" when it cannot be found."""
+        line = self.line_of(f"mission.zones[{index}]", "centre_ne_m")
+        return f"line {line}" if line else ""
 
 
 SECTIONS = ("world", "vehicle", "payload", "wires", "atmosphere", "flight", "formation", "mpc",
@@ -272,6 +305,146 @@ def _check_hover(ctx: _Context, world: WorldConfig, flight: FlightParams,
             f"world's equilibrium solve says: {exc}") from None
 
 
+# a formation has at least two UAVs (FormationParams); the world holds at most 64 (WorldConfig)
+N_UAVS_RANGE = (2, 64)
+
+
+def _check_n_uavs(ctx: _Context, world_table: dict) -> None:
+    """world.n_uavs in N_UAVS_RANGE, refused with one message (and its line) for any value out
+    of it, before the world and the formation each judge it with their own ranges."""
+    n = world_table.get("n_uavs", WorldConfig.n_uavs)
+    lo, hi = N_UAVS_RANGE
+    if isinstance(n, bool) or not isinstance(n, int) or not lo <= n <= hi:
+        raise ctx.error("mission.world", "n_uavs",
+                        f"world.n_uavs = {n!r} must be an integer in [{lo}, {hi}] (a formation "
+                        f"needs at least {lo} UAVs)")
+
+
+def _ne(v: Any, digits: int = 6) -> str:
+    """A point as the messages write it: [40, 45.5]."""
+    return "[" + ", ".join(f"{float(x):.{digits}g}" for x in np.ravel(v)) + "]"
+
+
+def _zone_text(ctx: _Context, zones: tuple[NoFlyZone, ...], h: int) -> str:
+    """"zone 2 (centre [40, 24.5], radius_m = 5, line 55)"."""
+    z, line = zones[h], ctx.zone_line(h)
+    return (f"{z.name} (centre {_ne(z.centre_ne_m)}, radius_m = {z.radius_m:g}"
+            + (f", {line})" if line else ")"))
+
+
+def _zones_text(ctx: _Context, zones: tuple[NoFlyZone, ...], which: tuple[int, ...]) -> str:
+    """A few zones each in full; a long row by its ends."""
+    if not which:
+        return "the zones"
+    if len(which) <= 3:
+        return ", ".join(_zone_text(ctx, zones, h) for h in which)
+    return (f"{len(which)} zones from {_zone_text(ctx, zones, which[0])} to "
+            f"{_zone_text(ctx, zones, which[-1])}")
+
+
+def _check_where_it_flies(ctx: _Context, flight: FlightParams, formation: FormationParams,
+                          zones: tuple[NoFlyZone, ...], planner: PlannerParams | None,
+                          completion: CompletionCriteria) -> None:
+    """What the zones, the region and the formation decide before any flight: the start out of
+    every zone, and (with a planner) a goal away from the start, out of the zones and
+    reachable (``groundstation.free_space``)."""
+    _check_start(ctx, flight, formation, zones, planner is not None)
+    if planner is None:
+        return
+    _check_goal_not_start(ctx, flight, planner, completion)
+    _check_goal_in_zone(ctx, zones, planner)
+    _check_reach(ctx, flight, formation, zones, planner, completion)
+
+
+def _check_start(ctx: _Context, flight: FlightParams, formation: FormationParams,
+                 zones: tuple[NoFlyZone, ...], planned: bool) -> None:
+    """The payload's start outside every zone, and every UAV's start outside every zone grown
+    by d_UAV (a zone entry at t = 0) and, with a planner, by delta as well (the planner keeps
+    every way-point that far out and would hold the start for ever)."""
+    from groundstation.free_space import first_inside
+
+    places = [("mission.flight", "start_ne_m"), ("mission.trajectory", "centre_ne_m")]
+    start = np.asarray(flight.start_ne_m, dtype=float)
+    hit = first_inside(start, zones, [z.radius_m for z in zones])
+    if hit is not None:
+        raise ctx.error_at(places + [(f"mission.zones[{hit[1]}]", "centre_ne_m")],
+                           f"flight.start_ne_m = {_ne(start)} is inside "
+                           f"{_zone_text(ctx, zones, hit[1])}: the payload would start in a "
+                           "no-fly zone; move the start or the zone")
+    margin = formation.uav_radius_m + (formation.safety_distance_m if planned else 0.0)
+    uavs = formation.uav_waypoints_ne(start, flight.start_l_m)
+    hit = first_inside(uavs, zones, [z.radius_m + margin for z in zones])
+    if hit is not None:
+        i, h = hit
+        grown = ("d_UAV + delta = " if planned else "d_UAV = ") + f"{margin:.3g} m"
+        why = ("the planner keeps every UAV way-point out of it, so the formation could "
+               "never leave" if planned else "a zone entry at t = 0")
+        raise ctx.error_at(places + [(f"mission.zones[{h}]", "centre_ne_m")],
+                           f"flight.start_ne_m = {_ne(start)} with flight.start_l_m = "
+                           f"{flight.start_l_m:g} puts UAV {i + 1} at {_ne(uavs[i])}, inside "
+                           f"{_zone_text(ctx, zones, h)} grown by {grown} ({why}); move the "
+                           "start or the zone")
+
+
+def _check_goal_not_start(ctx: _Context, flight: FlightParams, planner: PlannerParams,
+                          completion: CompletionCriteria) -> None:
+    """A goal within the completion radius of the start would "complete" at t = 0."""
+    gap = float(np.linalg.norm(np.asarray(planner.goal_ne_m) - np.asarray(flight.start_ne_m)))
+    if gap <= completion.goal_radius_m:
+        raise ctx.error_at([("mission.planner", "goal_ne_m")],
+                           f"planner.goal_ne_m = {_ne(planner.goal_ne_m)} is {gap:.3g} m from "
+                           f"flight.start_ne_m = {_ne(flight.start_ne_m)}, within "
+                           f"completion.goal_radius_m = {completion.goal_radius_m:g} m: the "
+                           "mission would be complete before it starts; put the goal more than "
+                           f"{completion.goal_radius_m:g} m from the start")
+
+
+def _check_goal_in_zone(ctx: _Context, zones: tuple[NoFlyZone, ...],
+                        planner: PlannerParams) -> None:
+    from groundstation.free_space import first_inside
+
+    hit = first_inside(planner.goal_ne_m, zones, [z.radius_m for z in zones])
+    if hit is not None:
+        raise ctx.error_at([("mission.planner", "goal_ne_m")],
+                           f"planner.goal_ne_m = {_ne(planner.goal_ne_m)} is inside "
+                           f"{_zone_text(ctx, zones, hit[1])}: the payload can never arrive; "
+                           "move the goal or the zone")
+
+
+def _check_reach(ctx: _Context, flight: FlightParams, formation: FormationParams,
+                 zones: tuple[NoFlyZone, ...], planner: PlannerParams,
+                 completion: CompletionCriteria) -> None:
+    """The goal reachable in the planner's free space (``groundstation.free_space.reach``)."""
+    from groundstation.free_space import reach
+
+    r = reach(zones, formation, start_ne_m=flight.start_ne_m, start_l_m=flight.start_l_m,
+              goal_ne_m=planner.goal_ne_m, goal_radius_m=completion.goal_radius_m,
+              region_lo_ne_m=planner.region_lo_ne_m, region_hi_ne_m=planner.region_hi_ne_m)
+    if r.kind == "ok":
+        return
+    can = "no UAV can" if r.all_uavs else f"UAV {r.uav} cannot"
+    goal = f"planner.goal_ne_m = {_ne(planner.goal_ne_m)}"
+    region = (f"the planner's region {_ne(planner.region_lo_ne_m, 4)} .. "
+              f"{_ne(planner.region_hi_ne_m, 4)} m (planner.region_lo_ne_m, region_hi_ne_m)")
+    ls = f"l in [{formation.l_min_m:g}, {formation.l_max_m:g}] m"
+    grown = (f"grown by d_UAV + delta = "
+             f"{formation.uav_radius_m + formation.safety_distance_m:.3g} m")
+    zones_text = _zones_text(ctx, zones, r.zones)
+    if r.kind == "outside":
+        why = (f"with the payload within {completion.goal_radius_m:g} m of it, {can} be "
+               f"inside {region}, for any {ls}")
+    elif r.kind == "blocked":
+        why = (f"with the payload within {completion.goal_radius_m:g} m of it, {can} be "
+               f"out of {zones_text} {grown}, for any {ls}")
+    else:
+        why = (f"{zones_text}, {grown} as the planner keeps them, wall it off from "
+               f"flight.start_ne_m = {_ne(flight.start_ne_m)} inside {region}: {can} get "
+               "from its start to the goal")
+    raise ctx.error_at([("mission.planner", "goal_ne_m")],
+                       f"{goal} cannot be reached: {why} (decided on a {r.cell_m:.3g} m grid, "
+                       "see groundstation/free_space.py)")
+
+
 def parse_mission(text: str, path: str = "<mission>") -> Mission:
     """Build a Mission from TOML text; raise MissionError naming the bad field."""
     ctx = _Context(path, text)
@@ -282,8 +455,10 @@ def parse_mission(text: str, path: str = "<mission>") -> Mission:
     top = {"name", "seed", *SECTIONS}
     for key in doc:
         if key not in top:
+            close = difflib.get_close_matches(key, sorted(top), n=1)
+            hint = f"; did you mean {close[0]}?" if close else ""
             raise ctx.error("mission", key, f"mission.{key} is not a known section or field "
-                            f"(known: {', '.join(sorted(top))})")
+                            f"(known: {', '.join(sorted(top))}){hint}")
     name = doc.get("name", Path(path).stem)
     seed = doc.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
@@ -295,6 +470,7 @@ def parse_mission(text: str, path: str = "<mission>") -> Mission:
             raise ctx.error("mission", key, f"mission.{key} must be a table [{key}]")
         return value
 
+    _check_n_uavs(ctx, table("world"))
     vehicle = _build(VehicleParams, table("vehicle"), "mission.vehicle", ctx)
     payload = _build(PayloadParams, table("payload"), "mission.payload", ctx)
     wires = _build(WireParams, table("wires"), "mission.wires", ctx)
@@ -356,6 +532,7 @@ def parse_mission(text: str, path: str = "<mission>") -> Mission:
         if d <= formation.l_max_m / 2:
             raise ctx.error("mission.zones", "radius_m", f"{z.name}: d = {d:.3f} m must exceed "
                             f"l_max/2 = {formation.l_max_m / 2:.3f} m so wires clear the zone")
+    _check_where_it_flies(ctx, flight, formation, tuple(zones), planner, completion)
     return Mission(name=str(name), seed=seed, world=world, atmosphere=atmosphere, flight=flight,
                    formation=formation, mpc=mpc, inner=inner, completion=completion,
                    failsafe=failsafe, origin=origin, zones=tuple(zones), planner=planner,
