@@ -202,8 +202,8 @@ def msec(time_s: float) -> int:
 
 def parse_addr(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")
-    if not host or not port.isdigit():
-        raise ValueError(f"address {text!r} must be HOST:PORT")
+    if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ValueError(f"address {text!r} must be HOST:PORT, PORT an integer in 1-65535")
     return host, int(port)
 
 

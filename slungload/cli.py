@@ -252,9 +252,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the physics steps by the wall clock at --speed with the newest "
                          "commands, late ones counted (as with real autopilots or hardware)")
     st.add_argument("--no-web", action="store_true", help="do not start the web view")
-    st.add_argument("--port", type=int, default=8080, help="web view port")
+    from slungload.ports import port_number, port_offset
+
+    st.add_argument("--port", type=port_number, default=8080,
+                    help="web view port, 1-65535 (default 8080)")
     st.add_argument("--out", help="run folder (default runs/NAME-sitl-TIME)")
-    st.add_argument("--port-offset", type=int, default=0, help="shift every MAVLink port")
+    st.add_argument("--port-offset", type=port_offset, default=0,
+                    help="shift every MAVLink port by N (a second fleet on this host)")
     st.add_argument("--json", action="store_true", help="one JSON object on stdout")
     from slungload.processes.commands import add_link_shaping_arguments, add_standin_arguments
 

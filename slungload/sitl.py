@@ -26,6 +26,7 @@ from mavlink_fleet.link_shaper import LinkShaping
 from slungload import atomic_file
 from slungload.event_log import EventLog, EventTail, names_text
 from slungload.mission import Mission, mission_to_toml
+from slungload.ports import FleetPorts
 from slungload.processes.commands import clock_text, link_shaping_argv
 from slungload.processes.parent_watch import child_env
 
@@ -226,9 +227,12 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
     process died). The clock is lockstep throttled to ``speed`` x real time (``inf``: as fast
     as the host allows), or with ``free_running`` the physics steps by the wall clock with the
     newest commands. ``link_shaping``: loss and delay at the socket of every process (each
-    logs what its shaper did when it exits)."""
+    logs what its shaper did when it exits). A port the fleet needs that is taken (another
+    fleet on the host) is refused before anything starts (``ports.PortInUse``, a ValueError)."""
     if free_running and not math.isfinite(speed):
         raise ValueError("free_running needs a finite speed")
+    # a second fleet on the host is refused here, naming the port, before anything starts
+    FleetPorts(port_offset, mission.world.n_uavs, web_port, standin=bool(standin)).check()
     launched = time.time() if launched_unix_s is None else launched_unix_s
     out_dir = Path(out_dir)
     log_dir = out_dir / "logs"

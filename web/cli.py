@@ -153,15 +153,21 @@ def main_replay(args: argparse.Namespace) -> int:
 
 def add_web_commands(sub) -> None:
     """Register ``web`` and ``replay`` on the console script's subparsers."""
+    from slungload.ports import host_port, port_offset, web_port_number
+
     w = sub.add_parser("web", help="the browser view of a running fleet (Viser)")
-    w.add_argument("--port", type=int, default=8080, help="web port (0: any free port)")
+    w.add_argument("--port", type=web_port_number, default=8080,
+                   help="web port, 1-65535 (0: any free port)")
     w.add_argument("--host", default="127.0.0.1", help="bind address of the web server")
-    w.add_argument("--listen", help="UDP HOST:PORT for the ground station's forward "
-                                    f"(default {contract.HOST}:{contract.PORT_WEB} + offset)")
+    w.add_argument("--listen", type=host_port,
+                   help="UDP HOST:PORT for the ground station's forward "
+                        f"(default {contract.HOST}:{contract.PORT_WEB} + offset)")
     w.add_argument("--mission", default="paper-obstacles", help="built-in name or TOML file")
-    w.add_argument("--physics", help="physics HOST:PORT for the controls "
-                                     f"(default {contract.HOST}:{contract.PORT_PHYSICS} + offset)")
-    w.add_argument("--port-offset", type=int, default=0, help="shift the default ports")
+    w.add_argument("--physics", type=host_port,
+                   help="physics HOST:PORT for the controls "
+                        f"(default {contract.HOST}:{contract.PORT_PHYSICS} + offset)")
+    w.add_argument("--port-offset", type=port_offset, default=0,
+                   help="shift the default ports")
     w.add_argument("--allow-control", action="store_true",
                    help="bound beyond loopback: give the controls (pause, wind, gust) to "
                         "browsers that open the printed URL with its token (default: view only)")
@@ -173,7 +179,8 @@ def add_web_commands(sub) -> None:
 
     r = sub.add_parser("replay", help="the browser view of a finished run, with a time slider")
     r.add_argument("run", metavar="RUN_DIR|TLOG")
-    r.add_argument("--port", type=int, default=8080, help="web port (0: any free port)")
+    r.add_argument("--port", type=web_port_number, default=8080,
+                   help="web port, 1-65535 (0: any free port)")
     r.add_argument("--host", default="127.0.0.1", help="bind address of the web server")
     r.add_argument("--mission", help="mission file (default: mission.toml beside the run)")
     r.set_defaults(func=main_replay)

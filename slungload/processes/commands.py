@@ -17,6 +17,7 @@ from mavlink_fleet import contract, inbound, signing, transport
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.link_shaper import PAIRS, LinkShaper, LinkShaping, PeerRoles
 from slungload import atomic_file
+from slungload.ports import host_port, port_offset
 from slungload.processes.autopilot_standin import STANDIN_FLAVOURS, parse_ekf_offsets
 
 
@@ -182,6 +183,18 @@ def shaper_report(shaper: LinkShaper | None) -> str | None:
     return f"link shaper ({shaper.shaping.describe()}): {shaper.stats.summary()}"
 
 
+def open_link(who: str, port: int, **kwargs) -> transport.Link:
+    """``transport.Link(port, **kwargs)``, or a ValueError naming the port, who wanted it and
+    the usual cause (another fleet on the host: ``--port-offset``) when it cannot be bound."""
+    try:
+        return transport.Link(port, **kwargs)
+    except OSError as exc:
+        host = kwargs.get("host", contract.HOST)
+        raise ValueError(f"UDP port {port} on {host} ({who}) cannot be bound: "
+                         f"{exc.strerror or exc}. Is another fleet running on this host? Give "
+                         "every process of this one the same --port-offset N") from None
+
+
 def _mission(args):
     from slungload.mission import load_mission
 
@@ -200,9 +213,9 @@ def main_physics(args) -> int:
     gcs = contract.parse_addr(args.gcs) if args.gcs else (host, ports.gcs)
     shaper = process_shaper(args, "physics", ports, mission.world.n_uavs,
                             {gcs: "gcs", **{a: "onboard" for a in onboard}})
-    link = transport.Link(ports.physics, src_system=1, src_component=contract.COMP_AUTOPILOT,
-                          host=host, shaper=shaper,
-                          signing=process_signing(args, contract.LINK_ID_PHYSICS))
+    link = open_link("the physics", ports.physics, src_system=1,
+                     src_component=contract.COMP_AUTOPILOT, host=host, shaper=shaper,
+                     signing=process_signing(args, contract.LINK_ID_PHYSICS))
     resend = {}  # lockstep: a step's state is re-sent after this long without every answer
     if shaper is not None and shaper.shaping.applies("physics", "onboard"):
         # shaped onboard links: soon after the round trip the shaper adds (a lost state or
@@ -217,10 +230,10 @@ def main_physics(args) -> int:
         loops = InnerLoopBank(mission.inner, mission.world.vehicle, mission.world.n_uavs,
                               gravity_m_s2=mission.world.gravity_m_s2)
         # signed as the onboards' autopilot links are (ArduPilot and PX4 with a key set)
-        standin_links = [transport.Link(ports.standin(i),
-                                        src_system=i, src_component=contract.COMP_AUTOPILOT,
-                                        host=host,
-                                        signing=process_signing(args, contract.LINK_ID_PHYSICS))
+        standin_links = [open_link(f"stand-in autopilot {i}", ports.standin(i),
+                                   src_system=i, src_component=contract.COMP_AUTOPILOT,
+                                   host=host,
+                                   signing=process_signing(args, contract.LINK_ID_PHYSICS))
                          for i in range(1, mission.world.n_uavs + 1)]
     from onboard.inner_loop import InnerLoopBank
 
@@ -300,9 +313,9 @@ def main_onboard(args) -> int:
     gcs = contract.parse_addr(args.gcs) if args.gcs else (args.host, ports.gcs)
     shaper = process_shaper(args, "onboard", ports, mission.world.n_uavs,
                             {physics: "physics", gcs: "gcs"})
-    link = transport.Link(ports.onboard(i), src_system=i, src_component=contract.COMP_ONBOARD,
-                          host=args.host, shaper=shaper,
-                          signing=process_signing(args, contract.link_id_onboard(i)))
+    link = open_link(f"onboard {i}", ports.onboard(i), src_system=i,
+                     src_component=contract.COMP_ONBOARD, host=args.host, shaper=shaper,
+                     signing=process_signing(args, contract.link_id_onboard(i)))
     autopilot = None
     if args.autopilot:
         os.environ.setdefault("MAVLINK20", "1")  # mavutil reads it on import: MAVLink 2
@@ -409,10 +422,10 @@ def main_gcs(args) -> int:
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         tlog = transport.TlogWriter(str(out / "flight.tlog"))
-    link = transport.Link(ports.gcs, src_system=contract.SYS_GCS, src_component=contract.COMP_GCS,
-                          host=args.host, tlog=tlog,
-                          shaper=process_shaper(args, "gcs", ports, mission.world.n_uavs),
-                          signing=process_signing(args, contract.LINK_ID_GCS))
+    link = open_link("the ground station", ports.gcs, src_system=contract.SYS_GCS,
+                     src_component=contract.COMP_GCS, host=args.host, tlog=tlog,
+                     shaper=process_shaper(args, "gcs", ports, mission.world.n_uavs),
+                     signing=process_signing(args, contract.LINK_ID_GCS))
     forward = [contract.parse_addr(a) for a in args.forward]
     events = EventLog(out / "events.jsonl" if out is not None else None)
     n = mission.world.n_uavs
@@ -481,8 +494,9 @@ def add_process_commands(sub) -> None:
                         "are counted)")
     p.add_argument("--host", default=contract.HOST)
     p.add_argument("--onboard-host", default=contract.HOST)
-    p.add_argument("--gcs", help="ground station HOST:PORT")
-    p.add_argument("--port-offset", type=int, default=0, help="shift every default port")
+    p.add_argument("--gcs", type=host_port, help="ground station HOST:PORT")
+    p.add_argument("--port-offset", type=port_offset, default=0,
+                   help="shift every default port")
     p.add_argument("--stats", help="write step statistics (JSON) here at the end")
     add_standin_arguments(p)
     p.add_argument("--telemetry-hz", type=float, default=contract.TELEMETRY_HZ,
@@ -496,8 +510,8 @@ def add_process_commands(sub) -> None:
     o.add_argument("--id", type=int, required=True, help="UAV id = MAVLink system id (1..M)")
     o.add_argument("--mission", **common)
     o.add_argument("--host", default=contract.HOST)
-    o.add_argument("--physics", help="physics HOST:PORT")
-    o.add_argument("--gcs", help="ground station HOST:PORT")
+    o.add_argument("--physics", type=host_port, help="physics HOST:PORT")
+    o.add_argument("--gcs", type=host_port, help="ground station HOST:PORT")
     o.add_argument("--free-running", "--paced", dest="free_running", action="store_true",
                    help="for a free-running physics or a real vehicle: never wait for "
                         "way-points, solve the MPC in the background (implied by --autopilot: "
@@ -508,7 +522,7 @@ def add_process_commands(sub) -> None:
                    help="a real autopilot (pymavlink connection: udpout:HOST:PORT, "
                         "/dev/ttyACM0, tcp:HOST:PORT); the MPC then streams velocity setpoints")
     o.add_argument("--baud", type=int, default=921600, help="serial baud rate")
-    o.add_argument("--port-offset", type=int, default=0)
+    o.add_argument("--port-offset", type=port_offset, default=0)
     add_link_shaping_arguments(o)
     add_signing_arguments(o)
     o.set_defaults(func=main_onboard)
@@ -516,7 +530,7 @@ def add_process_commands(sub) -> None:
     g = sub.add_parser("gcs", help="the ground station process (planner, fleet, metrics)")
     g.add_argument("--mission", **common)
     g.add_argument("--host", default=contract.HOST)
-    g.add_argument("--forward", action="append", default=[],
+    g.add_argument("--forward", action="append", default=[], type=host_port,
                    help=f"forward telemetry to HOST:PORT (e.g. {contract.HOST}:"
                         f"{contract.PORT_GCS_FORWARD}); repeatable")
     g.add_argument("--out", help="write the run folder here")
@@ -525,7 +539,7 @@ def add_process_commands(sub) -> None:
                         "--out and died: its telemetry read back from the folder's tlog, the "
                         "mission resumed from where the payload is; one run folder")
     g.add_argument("--json", action="store_true")
-    g.add_argument("--port-offset", type=int, default=0)
+    g.add_argument("--port-offset", type=port_offset, default=0)
     add_link_shaping_arguments(g)
     add_signing_arguments(g)
     g.set_defaults(func=main_gcs)
