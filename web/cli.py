@@ -14,6 +14,7 @@ import threading
 from pathlib import Path
 
 from mavlink_fleet import contract
+from web.server_start import start_server
 
 
 def _serve(host: str, port: int):
@@ -112,7 +113,7 @@ def main_web(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise ValueError(f"--listen {listen[0]}:{listen[1]}: {exc.strerror}") from None
     stop = _stop_event()
-    server = _serve(args.host, args.port)
+    server = start_server(lambda: _serve(args.host, args.port), args.host, args.port, stop)
     access = ControlAccess.for_host(loopback=_loopback(server.get_host()),
                                     allow_control=args.allow_control)
     view = FleetView(server, info, source="live")
@@ -141,7 +142,7 @@ def main_replay(args: argparse.Namespace) -> int:
     rec = Recording.load(Path(args.run), mission_file=Path(args.mission) if args.mission
                          else None)
     stop = _stop_event()
-    server = _serve(args.host, args.port)
+    server = start_server(lambda: _serve(args.host, args.port), args.host, args.port, stop)
     view = FleetView(server, rec.info, source=f"replay of {Path(args.run).name}",
                      speed_label="playback (sim s per wall s)")
     _announce(server, f"replay {args.run}: {rec.t0_s:.1f} .. {rec.t1_s:.1f} s, "
@@ -195,6 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"slungload {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # SIGTERM or Ctrl-C before the server was up
+        print(f"slungload {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
