@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -49,6 +50,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _flag_named(flag: str, field: str, metavar: str):
+    """A config's refusal of a value given by a flag, re-worded to name the flag (the user
+    typed ``--gust``, not ``gust.amplitude_ned_m_s``), the field it sets said after."""
+    try:
+        yield
+    except ValueError as exc:
+        text = str(exc)
+        for k, name in enumerate(metavar.split()):  # gust.amplitude_ned_m_s[1] -> --gust GY
+            text = text.replace(f"{field}[{k}]", f"{flag} {name}")
+        text = text.replace(field, flag)
+        raise ValueError(f"{text} (the mission's atmosphere.{field})") from None
+
+
 def _apply_disturbance_flags(mission, args):
     """--turbulence and --gust and --seed override the mission's atmosphere and seed."""
     import dataclasses
@@ -57,13 +72,15 @@ def _apply_disturbance_flags(mission, args):
 
     air = mission.atmosphere
     if args.turbulence is not None:
-        air = dataclasses.replace(
-            air, turbulence=TurbulenceConfig(**{**dataclasses.asdict(air.turbulence),
-                                                "w20_m_s": args.turbulence}))
+        with _flag_named("--turbulence", "turbulence.w20_m_s", "W20_M_S"):
+            air = dataclasses.replace(
+                air, turbulence=TurbulenceConfig(**{**dataclasses.asdict(air.turbulence),
+                                                    "w20_m_s": args.turbulence}))
     if args.gust is not None:
-        air = dataclasses.replace(
-            air, gust=GustConfig(**{**dataclasses.asdict(air.gust),
-                                    "amplitude_ned_m_s": tuple(args.gust)}))
+        with _flag_named("--gust", "gust.amplitude_ned_m_s", "GX GY GZ"):
+            air = dataclasses.replace(
+                air, gust=GustConfig(**{**dataclasses.asdict(air.gust),
+                                        "amplitude_ned_m_s": tuple(args.gust)}))
     seed = mission.seed if args.seed is None else args.seed
     if seed < 0:
         raise ValueError(f"--seed = {seed} must be >= 0")

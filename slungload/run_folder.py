@@ -121,13 +121,36 @@ def draw_beta_study(mission: Mission, out: Path,
                                          else beta_paths(mission)), Path(out))
 
 
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """Every array of an .npz, or a ValueError naming the file and what is wrong with it (a
+    truncated zip, a member cut short, something that is no .npz at all) instead of zipfile's
+    or numpy's own words (numpy's refusal of a non-zip speaks of unpickling)."""
+    import zipfile
+    import zlib
+
+    if not zipfile.is_zipfile(path):  # numpy would try it as a pickle
+        raise ValueError(f"{path} is not a readable timeseries.npz: not a whole zip archive "
+                         f"(no zip directory at its end, {path.stat().st_size} bytes: cut short, "
+                         "or not an .npz); fly the run again or restore the file")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        raise ValueError(f"{path} is not a readable timeseries.npz: {type(exc).__name__}: "
+                         f"{exc} (truncated or corrupt?); fly the run again or restore the "
+                         "file") from None
+
+
 def load_series(run_dir: Path) -> tuple[RunSeries, dict]:
     """(series, meta) of a run folder's timeseries.npz."""
     path = Path(run_dir) / "timeseries.npz"
+    if not Path(run_dir).exists():
+        raise ValueError(f"{run_dir}: no such folder")
+    if not Path(run_dir).is_dir():
+        raise ValueError(f"{run_dir} is a file, not a run folder")
     if not path.is_file():
         raise ValueError(f"{run_dir} holds no timeseries.npz (not a run folder)")
-    with np.load(path) as npz:
-        arrays = {k: npz[k] for k in npz.files}
+    arrays = _read_npz(path)
     try:
         series = RunSeries.from_arrays(arrays)
     except ValueError as exc:

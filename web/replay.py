@@ -144,6 +144,8 @@ class Recording:
     def load(cls, path: Path, *, mission_file: Path | None = None) -> Recording:
         """A run folder or a .tlog."""
         path = Path(path)
+        if not path.exists():
+            raise ValueError(f"{path}: no such folder (nor a .tlog file)")
         if path.is_dir():
             if (path / "timeseries.npz").is_file():
                 return cls.from_run_dir(path, mission_file=mission_file)
