@@ -10,6 +10,30 @@ from slungload.sweep.errors import BUILTIN_GRIDS
 from slungload.sweep.grid import load_grid
 from slungload.sweep.plan import plan_sweep
 
+GRID_HELP = """\
+Fly every (cell, seed) of a grid as an in-process run, in parallel; write DIR/runs/<id>.json as
+runs finish and the tables at the end: DIR/<part>.md, <part>.csv and <part>_e_mean.png (E_mean
+over the grid: a line plot for one swept field, a heat map for two or more).
+
+A grid file (TOML) names mission fields by their dotted paths, as in the mission file
+(a number steps into an array of tables: zones.0.radius_m); any field but seed and name:
+
+    mission = "paper-obstacles"             # optional: the mission it is meant for
+    [set]                                   # optional: changed in every cell
+    "completion.time_limit_s" = 300.0
+    [axes]                                  # one list each; the cells are their product
+    "planner.beta" = [1e-3, 1e-5]
+    "planner.cruise_speed_m_s" = [1.5, 2.0, 2.5]
+
+(6 cells, each flown with --seeds K seeds: the mission's seed + 0..K-1). Explicit cells:
+[[cells]] tables of field = value, instead of [axes] or beside it (then every axes value with
+every explicit cell). Several tables in one sweep:
+[[part]] entries, each with name, title, paper ("table1"/"table2": the paper's values beside
+ours), [part.set], [part.axes] and [[part.cells]]; a top-level [set] then applies to every
+part (slungload/grids/paper.toml). A wrong path or value is refused by the mission's own
+validation, which names the field.
+"""
+
 
 # -- command line ---------------------------------------------------------------------------------
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -39,13 +63,12 @@ def add_sweep_commands(subparsers) -> None:
     """Register ``sweep`` on an argparse subparsers object (slungload's, or this module's)."""
     p = subparsers.add_parser(
         "sweep", help="one mission over a grid of conditions and seeds, in parallel",
-        description="Fly every (cell, seed) of a grid as an in-process run, in parallel; write "
-                    "DIR/runs/<id>.json as runs finish and the tables (DIR/<part>.md, .csv, "
-                    "_e_mean.png) at the end.")
+        description=GRID_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--mission", default=None,
                    help="built-in name or TOML file (default: the grid's, else paper-obstacles)")
     p.add_argument("--grid", default="paper",
-                   help="'paper' (the paper's Tables 1 and 2) or a grid TOML file")
+                   help="'paper' (the paper's Tables 1 and 2, slungload/grids/paper.toml) or a "
+                        "grid file (TOML, the format above)")
     p.add_argument("--seeds", type=_positive_int, default=1,
                    help="K runs per cell, seeds = the mission's seed + 0..K-1 (default 1)")
     where = p.add_mutually_exclusive_group()

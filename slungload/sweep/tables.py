@@ -4,7 +4,8 @@
 Per part of the grid: ``<part>.md`` in the layout of the paper's tables (the last swept field
 across, the others down: for the paper's grid W20 down and the gust across), ``<part>.csv`` with
 one row per cell (the layout of the paper's own CSV files, our statistics and the paper's value),
-and ``<part>_e_mean.png``, a heat map of E_mean over the grid.
+and ``<part>_e_mean.png``, E_mean over the grid: a line plot when one field is swept, else a
+heat map.
 
 A cell's statistics are over the seeds whose mission completed: mean, sample standard deviation
 (ddof = 1), min and max of E_mean and E_max (27)-(29). A cell shows "not completed (k of K seeds)"
@@ -344,9 +345,73 @@ def _csv(path: Path, part: dict, cells: list[CellSummary], lay: Layout) -> None:
             w.writerow(row)
 
 
-def _heat_map(path: Path, manifest: dict, part: dict, lay: Layout) -> None:
-    from matplotlib import colormaps
+def e_mean_figure(manifest: dict, part: dict, lay: Layout):
+    """The figure of a part's E_mean: a line over the values of its one swept field (one
+    axis: a heat map would have an empty axis), else a heat map (the last field across)."""
     from matplotlib.figure import Figure
+
+    one_axis = lay.col_path is None and len(lay.row_paths) == 1
+    nr, nc = len(lay.rows), len(lay.cols)
+    size = (max(6.0, 0.9 * nr + 3.0), 4.5) if one_axis else (1.5 * nc + 3.0, 0.8 * nr + 2.2)
+    fig = Figure(figsize=size)
+    ax = fig.subplots()
+    if one_axis:
+        _line_plot(ax, lay)
+    else:
+        _heat_map(fig, ax, lay)
+    seeds = manifest["seeds"]
+    ax.set_title("\n".join(textwrap.wrap(part["title"], 60)) +
+                 f"\n{manifest['mission_name']}: E_mean (m), mean over {len(seeds)} "
+                 f"seed{'s' if len(seeds) > 1 else ''}", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def _cell_note(c: CellSummary) -> str:
+    """What a cell without a mean over every seed shows instead."""
+    return ("pending" if c.n_pending == c.n_seeds else
+            f"n.c. {c.n_not_completed}/{c.n_seeds}" if c.n_not_completed else
+            f"failed {c.n_failed}/{c.n_seeds}" if c.n_failed else
+            f"{c.n_completed}/{c.n_seeds} done")
+
+
+def _line_plot(ax, lay: Layout) -> None:
+    """E_mean (mean, +- one sd, min..max) over the values of the one swept field; a cell not
+    completed by every seed is a grey mark on the axis, with why; the paper's values dashed."""
+    values = [r[0] for r in lay.rows]
+    numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+    x = np.array(values, dtype=float) if numeric else np.arange(len(values), dtype=float)
+    cells = [lay.at.get((i, 0)) for i in range(len(values))]
+    done = [(xi, c) for xi, c in zip(x, cells, strict=True) if c is not None and c.all_completed]
+    if done:
+        xs = np.array([xi for xi, _ in done])
+        mean = np.array([c.e_mean.mean for _, c in done])
+        sd = np.array([c.e_mean.sd or 0.0 for _, c in done])
+        ax.fill_between(xs, [c.e_mean.lo for _, c in done], [c.e_mean.hi for _, c in done],
+                        color="tab:blue", alpha=0.15, label="min .. max over the seeds")
+        ax.errorbar(xs, mean, yerr=sd, color="tab:blue", marker="o", capsize=3,
+                    label="ours: mean ± sd")
+    paper = [(xi, c.paper["e_mean_m"]) for xi, c in zip(x, cells, strict=True)
+             if c is not None and c.paper is not None and c.paper["completed"]]
+    if paper:
+        ax.plot(*zip(*paper, strict=True), "k--", marker="s", label="paper")
+    for xi, c in zip(x, cells, strict=True):
+        if c is not None and not c.all_completed:
+            ax.plot([xi], [0.0], marker="x", color="0.5", ls="none", clip_on=False)
+            ax.annotate(_cell_note(c), (xi, 0.0), textcoords="offset points", xytext=(0, 6),
+                        ha="center", fontsize=8, color="0.35")
+    ax.set_xticks(x, [fmt_value(v) for v in values])
+    ax.set_xlabel(label(lay.row_paths[0]))
+    ax.set_ylabel("E_mean (m)")
+    ax.set_ylim(bottom=0.0)
+    ax.margins(x=0.08)
+    ax.grid(True, alpha=0.3)
+    if done or paper:
+        ax.legend(fontsize=8)
+
+
+def _heat_map(fig, ax, lay: Layout) -> None:
+    from matplotlib import colormaps
     from matplotlib.patches import Rectangle
 
     nr, nc = len(lay.rows), len(lay.cols)
@@ -354,8 +419,6 @@ def _heat_map(path: Path, manifest: dict, part: dict, lay: Layout) -> None:
     for (i, j), c in lay.at.items():
         if c.all_completed:
             data[i, j] = c.e_mean.mean
-    fig = Figure(figsize=(1.5 * nc + 3.0, 0.8 * nr + 2.2))
-    ax = fig.subplots()
     finite = data[np.isfinite(data)]
     lo, hi = 0.0, (float(finite.max()) if finite.size else 1.0)
     hi = hi if hi > lo else lo + 1e-3
@@ -368,10 +431,7 @@ def _heat_map(path: Path, manifest: dict, part: dict, lay: Layout) -> None:
         else:
             ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, color="0.8", hatch="//",
                                    fill=True, ec="0.55"))
-            ours = ("pending" if c.n_pending == c.n_seeds else
-                    f"n.c. {c.n_not_completed}/{c.n_seeds}" if c.n_not_completed else
-                    f"failed {c.n_failed}/{c.n_seeds}" if c.n_failed else
-                    f"{c.n_completed}/{c.n_seeds} done")
+            ours = _cell_note(c)
             dark = False
         if c.paper is not None:
             ours += "\npaper " + (f"{c.paper['e_mean_m']:.2f}" if c.paper["completed"]
@@ -382,13 +442,7 @@ def _heat_map(path: Path, manifest: dict, part: dict, lay: Layout) -> None:
     ax.set_yticks(range(nr), [", ".join(fmt_value(v) for v in r) for r in lay.rows])
     ax.set_xlabel(label(lay.col_path))
     ax.set_ylabel(", ".join(label(p) for p in lay.row_paths))
-    seeds = manifest["seeds"]
-    ax.set_title("\n".join(textwrap.wrap(part["title"], 60)) +
-                 f"\n{manifest['mission_name']}: E_mean (m), mean over {len(seeds)} "
-                 f"seed{'s' if len(seeds) > 1 else ''}", fontsize=9)
     fig.colorbar(im, ax=ax, label="E_mean (m)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
 
 
 def write_tables(sweep_dir: str | Path) -> list[Path]:
@@ -405,6 +459,6 @@ def write_tables(sweep_dir: str | Path) -> list[Path]:
         table = sweep_dir / f"{part['name']}.csv"
         _csv(table, part, cells, lay)
         png = sweep_dir / f"{part['name']}_e_mean.png"
-        _heat_map(png, manifest, part, lay)
+        e_mean_figure(manifest, part, lay).savefig(png, dpi=120)
         written += [md, table, png]
     return written

@@ -367,3 +367,80 @@ def test_paper_tables_layout_counts_and_comparison(tmp_path):
     assert csv_rows[0].startswith("part,cell,atmosphere.turbulence.w20_m_s,"
                                   "atmosphere.gust.amplitude_ned_m_s,n_seeds")
     assert len(csv_rows) == 26
+
+
+def _made_up_sweep(out: Path, grid_text: str, mission: str, not_completed: str) -> dict:
+    """A sweep folder of made-up records (E_mean = 0.1 + 0.01 W20 + 0.001 seed), the run
+    ``not_completed`` failing its mission; returns its manifest."""
+    plan = plan_sweep(mission, parse_grid(grid_text, "grid.toml"), seeds=2)
+    (out / "runs").mkdir(parents=True)
+    manifest = plan.manifest()
+    (out / "sweep.json").write_text(json.dumps(manifest))
+    for r in plan.runs:
+        completed = r.run_id != not_completed
+        w20 = r.condition["atmosphere.turbulence.w20_m_s"]
+        rec = {"id": r.run_id, "status": "ok", "mission_sha256": r.mission_sha256,
+               "error": None,
+               "metrics": {"completed": completed,
+                           "failure_reason": None if completed else "tilt above 30 deg",
+                           "e_mean_m": 0.1 + 0.01 * w20 + 0.001 * r.seed, "e_max_m": 1.0}}
+        (out / "runs" / f"{r.run_id}.json").write_text(json.dumps(rec))
+    return manifest
+
+
+def test_a_one_axis_grid_draws_e_mean_as_a_line_over_its_values(tmp_path):
+    """Issue 16: one swept field drew a heat map with an empty axis."""
+    from slungload.sweep.tables import e_mean_figure, layout, summarise
+
+    out = tmp_path / "sweep"
+    manifest = _made_up_sweep(out, SLOW, "klausen-circle", not_completed="sweep-002-s0")
+    assert (out / "sweep_e_mean.png") in write_tables(out)
+    part = manifest["parts"][0]
+    fig = e_mean_figure(manifest, part, layout(part, summarise(out, manifest)["sweep"]))
+    ax = fig.axes[0]
+    assert not ax.images and len(fig.axes) == 1  # no heat map, no colour bar
+    ours = next(ln for ln in ax.get_lines() if ln.get_marker() == "o")
+    assert ours.get_xdata().tolist() == [0.0, 2.5]  # W20 = 5: not completed by seed 0
+    assert ours.get_ydata() == pytest.approx([0.1005, 0.1255])
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["0", "2.5", "5"]
+    assert ax.get_xlabel() == "W20 (m/s)" and ax.get_ylabel() == "E_mean (m)"
+    assert "n.c. 1/2" in [t.get_text() for t in ax.texts]
+
+
+def test_two_axes_still_draw_a_heat_map(tmp_path):
+    from slungload.sweep.tables import e_mean_figure, layout, summarise
+
+    out = tmp_path / "sweep"
+    manifest = _made_up_sweep(out, SHORT, "klausen-circle", not_completed="")
+    part = manifest["parts"][0]
+    fig = e_mean_figure(manifest, part, layout(part, summarise(out, manifest)["sweep"]))
+    assert len(fig.axes[0].images) == 1
+
+
+def _indented_block(text: str, first: str) -> str:
+    """The indented (or fenced) TOML example that begins with the line ``first``."""
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.strip().startswith(first))
+    block = []
+    for ln in lines[start:]:
+        if not ln.strip() or ln.startswith("```"):
+            break
+        block.append(ln.strip())
+    return "\n".join(block)
+
+
+def test_the_grid_format_in_sweep_help_and_the_readme_is_a_grid_that_plans():
+    """`sweep --help` and the README show the grid format with an example, and the example is
+    a real grid: 6 cells of paper-obstacles."""
+    root = Path(__file__).resolve().parents[2]
+    help_text = subprocess.run([sys.executable, "-m", "slungload.cli", "sweep", "--help"],
+                               capture_output=True, text=True, timeout=120, cwd=root,
+                               env=dict(os.environ, PYTHONPATH=str(root))).stdout
+    readme = (root / "README.md").read_text()
+    for where, text in (("sweep --help", help_text), ("README.md", readme)):
+        example = _indented_block(text, 'mission = "paper-obstacles"')
+        assert "[axes]" in example and "[set]" in example, where
+        grid = parse_grid(example, where)
+        plan = plan_sweep(grid.mission, grid, seeds=1)
+        assert len(plan.runs) == 6, where
+    assert "[[part]]" in help_text and "[[cells]]" in help_text
