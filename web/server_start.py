@@ -26,10 +26,12 @@ STARTUP_TIMEOUT_S = 120.0
 def check_can_listen(host: str, port: int) -> None:
     """ValueError naming --host/--port when a TCP server cannot listen on (host, port). A port
     in use is let through: viser then takes the next free one and the page's URL says which."""
-    try:
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+    try:  # the address family the host names (an IPv6 host, "::", too)
+        family, kind, proto, _, address = socket.getaddrinfo(
+            host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)[0]
+        with socket.socket(family, kind, proto) as sock:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            sock.bind((host, port))
+            sock.bind(address)
     except OSError as exc:
         if exc.errno == errno.EADDRINUSE:
             print(f"[web] port {port} on {host} is taken: the web server takes the next free "

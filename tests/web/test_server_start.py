@@ -16,7 +16,7 @@ import pytest
 from waiting import wait_until
 
 from mavlink_fleet import transport
-from web.server_start import start_server
+from web.server_start import check_can_listen, start_server
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -89,3 +89,14 @@ def test_sigterm_or_ctrl_c_ends_a_web_view_whose_server_hangs(sig, tmp_path: Pat
     err = log.read_text()
     assert code == 130, err
     assert "slungload web: interrupted" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "0.0.0.0", "localhost", "::"])
+def test_the_hosts_a_server_can_listen_on_pass_the_check(host):
+    check_can_listen(host, 0)  # IPv6's "::" too (its own address family)
+
+
+def test_a_host_that_is_not_this_machine_is_refused_naming_it():
+    with pytest.raises(ValueError, match=r"^--host 192.0.2.1 --port 0: the web server cannot "
+                                         r"listen there: "):
+        check_can_listen("192.0.2.1", 0)
