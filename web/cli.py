@@ -14,6 +14,7 @@ import threading
 from pathlib import Path
 
 from mavlink_fleet import contract
+from web.server_start import start_server
 
 
 def _serve(host: str, port: int):
@@ -112,7 +113,7 @@ def main_web(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise ValueError(f"--listen {listen[0]}:{listen[1]}: {exc.strerror}") from None
     stop = _stop_event()
-    server = _serve(args.host, args.port)
+    server = start_server(lambda: _serve(args.host, args.port), args.host, args.port, stop)
     access = ControlAccess.for_host(loopback=_loopback(server.get_host()),
                                     allow_control=args.allow_control)
     view = FleetView(server, info, source="live")
@@ -141,7 +142,7 @@ def main_replay(args: argparse.Namespace) -> int:
     rec = Recording.load(Path(args.run), mission_file=Path(args.mission) if args.mission
                          else None)
     stop = _stop_event()
-    server = _serve(args.host, args.port)
+    server = start_server(lambda: _serve(args.host, args.port), args.host, args.port, stop)
     view = FleetView(server, rec.info, source=f"replay of {Path(args.run).name}",
                      speed_label="playback (sim s per wall s)")
     _announce(server, f"replay {args.run}: {rec.t0_s:.1f} .. {rec.t1_s:.1f} s, "
@@ -153,15 +154,21 @@ def main_replay(args: argparse.Namespace) -> int:
 
 def add_web_commands(sub) -> None:
     """Register ``web`` and ``replay`` on the console script's subparsers."""
+    from slungload.ports import host_port, port_offset, web_port_number
+
     w = sub.add_parser("web", help="the browser view of a running fleet (Viser)")
-    w.add_argument("--port", type=int, default=8080, help="web port (0: any free port)")
+    w.add_argument("--port", type=web_port_number, default=8080,
+                   help="web port, 1-65535 (0: any free port)")
     w.add_argument("--host", default="127.0.0.1", help="bind address of the web server")
-    w.add_argument("--listen", help="UDP HOST:PORT for the ground station's forward "
-                                    f"(default {contract.HOST}:{contract.PORT_WEB} + offset)")
+    w.add_argument("--listen", type=host_port,
+                   help="UDP HOST:PORT for the ground station's forward "
+                        f"(default {contract.HOST}:{contract.PORT_WEB} + offset)")
     w.add_argument("--mission", default="paper-obstacles", help="built-in name or TOML file")
-    w.add_argument("--physics", help="physics HOST:PORT for the controls "
-                                     f"(default {contract.HOST}:{contract.PORT_PHYSICS} + offset)")
-    w.add_argument("--port-offset", type=int, default=0, help="shift the default ports")
+    w.add_argument("--physics", type=host_port,
+                   help="physics HOST:PORT for the controls "
+                        f"(default {contract.HOST}:{contract.PORT_PHYSICS} + offset)")
+    w.add_argument("--port-offset", type=port_offset, default=0,
+                   help="shift the default ports")
     w.add_argument("--allow-control", action="store_true",
                    help="bound beyond loopback: give the controls (pause, wind, gust) to "
                         "browsers that open the printed URL with its token (default: view only)")
@@ -173,7 +180,8 @@ def add_web_commands(sub) -> None:
 
     r = sub.add_parser("replay", help="the browser view of a finished run, with a time slider")
     r.add_argument("run", metavar="RUN_DIR|TLOG")
-    r.add_argument("--port", type=int, default=8080, help="web port (0: any free port)")
+    r.add_argument("--port", type=web_port_number, default=8080,
+                   help="web port, 1-65535 (0: any free port)")
     r.add_argument("--host", default="127.0.0.1", help="bind address of the web server")
     r.add_argument("--mission", help="mission file (default: mission.toml beside the run)")
     r.set_defaults(func=main_replay)
@@ -188,6 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"slungload {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # SIGTERM or Ctrl-C before the server was up
+        print(f"slungload {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
