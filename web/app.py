@@ -14,14 +14,24 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import viser
 
+from web.camera import (
+    FOV_RAD,
+    bounding_sphere_enu,
+    expected_formation_enu,
+    framing_distance_m,
+    framing_pose_enu,
+    view_direction_enu,
+)
 from web.control_access import ControlAccess
 from web.frame import Frame, SceneInfo
 from web.geometry import ned_to_enu
-from web.panel import Panel
+from web.outcome import FINAL_STATES, Outcome, RunFolderWatch
+from web.panel import ORDER_CONTROLS, ORDER_VIEW, Panel
 from web.scene import FleetScene
 
 RATE_HZ = 25.0
@@ -50,25 +60,47 @@ def websocket_path(server: viser.ViserServer, client_id: int) -> str | None:
         return None
 
 
+def formation_points_enu(frame: Frame) -> np.ndarray:
+    """(K, 3) the known UAVs and the payload of ``frame`` (what the camera frames)."""
+    pts = ned_to_enu(frame.uav_position_ned_m[frame.uav_known])
+    if frame.payload_known:
+        pts = np.vstack([pts, ned_to_enu(frame.payload_position_ned_m)[None]])
+    return pts
+
+
 class FleetView:
     def __init__(self, server: viser.ViserServer, info: SceneInfo, *, source: str,
                  speed_label: str = "speed (sim s per wall s)",
-                 marker_scale: float = 3.0) -> None:
+                 marker_scale: float = 2.0, run_folder: Path | None = None,
+                 live: bool = True) -> None:
+        """``run_folder``: where the ground station writes the run (the page shows its outcome,
+        the folder and the replay command at the end; None: not known to this view);
+        ``live``: False for a replay."""
         self.server = server
         self.info = info
         self.speed_label = speed_label
         server.gui.configure_theme(control_width="medium", show_share_button=False)
         self.scene = FleetScene(server, info, marker_scale=marker_scale)
         self.panel = Panel(server, info, source=source)
-        server.initial_camera.look_at = tuple(self.scene.look_at_enu)
-        server.initial_camera.position = tuple(self.scene.look_at_enu
-                                               + self.scene.camera_offset_enu)
-        with server.gui.add_folder("View"):
-            self.follow = server.gui.add_checkbox("Follow payload", False,
-                                                  hint="keep the camera on the payload")
+        self.panel.dock(server)
+        self.run_folder = RunFolderWatch(run_folder, live=live)
+        # before any telemetry, the camera frames the formation where the mission starts it
+        position, look_at = framing_pose_enu(expected_formation_enu(
+            info.start_ne_m, info.directions_ne, info.start_l_m, info.altitude_m,
+            info.wire_length_m))
+        server.initial_camera.fov = FOV_RAD
+        server.initial_camera.position = tuple(position)
+        server.initial_camera.look_at = tuple(look_at)
+        with server.gui.add_folder("View", order=ORDER_VIEW):
+            self.follow = server.gui.add_checkbox(
+                "Follow the formation", True,
+                hint="keep the UAVs and the payload framed (turned on: zoom to them)")
+            whole = server.gui.add_button("Show the whole mission",
+                                          hint="the mission area from afar (stops following)")
             scale = server.gui.add_slider("Marker scale", 1.0, 6.0, 0.5, marker_scale,
                                           hint="UAVs and payload drawn this many times their size")
         scale.on_update(lambda _: self.scene.set_marker_scale(scale.value))
+        whole.on_click(self._show_whole_mission)
         self._cam_ready: set[int] = set()
         self._follow_last: dict[int, np.ndarray] = {}
         server.on_client_connect(self._on_connect)
@@ -79,6 +111,15 @@ class FleetView:
         self.frame_times_s: deque[float] = deque(maxlen=500)  # render cost per tick
         self.ticks = 0
         self.control_md = None
+        self.mission_state = "–"  # the latest frame's, for the controls' refusals
+        self.outcome: Outcome | None = None
+
+    def _show_whole_mission(self, event) -> None:
+        self.follow.value = False
+        if event.client is not None:
+            cam = event.client.camera
+            cam.position = tuple(self.scene.look_at_enu + self.scene.camera_offset_enu)
+            cam.look_at = tuple(self.scene.look_at_enu)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         client.camera.on_update(lambda cam: self._cam_ready.add(cam.client.client_id))
@@ -95,15 +136,17 @@ class FleetView:
         access = access or ControlAccess(open=True)
         self._access = access
         self._listener = listener
-        self._paused = False
+        self._seen_pause_wanted = False  # the model's, when the buttons were last labelled
         self._sent_w20 = float(np.clip(initial_w20_m_s, 0.0, 15.0))
         self._client_controls: dict[int, _ClientControls] = {}
         self._controls_lock = threading.Lock()  # one folder context at a time (viser's rule)
         gui = self.server.gui
-        with gui.add_folder("Disturb the formation") as folder:
+        with gui.add_folder("Disturb the formation", order=ORDER_CONTROLS) as folder:
             if not access.open:
-                gui.add_markdown(f"controls: {access.describe()}")
-            self.control_md = gui.add_markdown("physics: –")
+                gui.add_markdown(f"controls: {access.describe()}", order=0.0)
+            # under the Pause button, above the slider: the slider's value tooltip covers
+            # this line while it is dragged, not the button
+            self.control_md = gui.add_markdown("physics: –", order=2.0)
         self._controls_folder = folder
         self.server.on_client_connect(self._add_client_controls)
         self.server.on_client_disconnect(
@@ -118,17 +161,18 @@ class FleetView:
         allowed = self._access.allows(websocket_path(self.server, client.client_id))
         with self._controls_lock, self._controls_folder:
             gui = client.gui
-            pause = gui.add_button("Resume" if self._paused else "Pause", disabled=not allowed,
-                                   hint="stands the clock (not with --lockstep, as fast as "
-                                        "possible)")
+            paused = self._listener.state.pause_wanted
+            pause = gui.add_button("Resume" if paused else "Pause", disabled=not allowed,
+                                   order=1.0, hint="stands the clock (not with --lockstep, as "
+                                                   "fast as possible)")
             w20 = gui.add_slider("Turbulence W20", 0.0, 15.0, 0.5, self._sent_w20,
-                                 disabled=not allowed,
+                                 disabled=not allowed, order=3.0,
                                  hint="Von Karman W20 (m/s), sent as PARAM_SET TURB_W20")
             gust = gui.add_vector3("Gust NED (m/s)", (0.0, 4.0, 0.0), step=0.5,
-                                   disabled=not allowed)
+                                   disabled=not allowed, order=4.0)
             gust_length = gui.add_number("Gust length (m)", 20.0, min=1.0, max=200.0,
-                                         disabled=not allowed)
-            gust_button = gui.add_button("Trigger gust", disabled=not allowed)
+                                         disabled=not allowed, order=5.0)
+            gust_button = gui.add_button("Trigger gust", disabled=not allowed, order=6.0)
         self._client_controls[client.client_id] = _ClientControls(allowed, pause, w20)
         who = "with" if allowed else "without"
         print(f"[web] browser {client.client_id} connected {who} the controls", file=sys.stderr,
@@ -136,15 +180,14 @@ class FleetView:
 
         @pause.on_click
         def _(event) -> None:
-            if not self._refused(event, "pause"):
-                self._paused = not self._paused
-                self._listener.set_paused(self._paused)
-                for c in tuple(self._client_controls.values()):
-                    c.pause.label = "Resume" if self._paused else "Pause"
+            if not self._refused(event, "pause") and not self._over("pause"):
+                wanted = not self._listener.state.pause_wanted
+                self._listener.set_paused(wanted)
+                self._label_pause(wanted)
 
         @w20.on_update
         def _(event) -> None:
-            if self._refused(event, "turbulence"):
+            if self._refused(event, "turbulence") or self._over("turbulence"):
                 return
             if w20.value != self._sent_w20:
                 self._sent_w20 = w20.value
@@ -155,8 +198,24 @@ class FleetView:
 
         @gust_button.on_click
         def _(event) -> None:
-            if not self._refused(event, "gust"):
+            if not self._refused(event, "gust") and not self._over("gust"):
                 self._listener.trigger_gust(gust.value, gust_length.value)
+
+    def _label_pause(self, paused: bool) -> None:
+        for c in tuple(self._client_controls.values()):
+            c.pause.label = "Resume" if paused else "Pause"
+
+    def _over(self, what: str) -> bool:
+        """Refuse a control once the flight is over (the page says why; nothing is sent)."""
+        state = self.mission_state
+        if state not in FINAL_STATES:
+            return False
+        self._listener.state.note_control(
+            f"{what} refused: the flight is over ({state}), there is nothing left to "
+            f"{'pause' if what == 'pause' else 'disturb'}")
+        print(f"[web] refused {what}: the flight is over ({state})", file=sys.stderr,
+              flush=True)
+        return True
 
     def _refused(self, event, what: str) -> bool:
         if self._allowed(event.client):
@@ -170,7 +229,7 @@ class FleetView:
                             *, step_s: float = 0.1) -> viser.GuiInputHandle:
         """A time slider (starting at the final frame) and a play checkbox."""
         gui = self.server.gui
-        with gui.add_folder("Replay"):
+        with gui.add_folder("Replay", order=ORDER_CONTROLS):
             slider = gui.add_slider("Time (s)", float(t0_s), float(t1_s), step_s, float(t1_s))
             self.play = gui.add_checkbox("Play", False, hint="advance at real time, loop")
 
@@ -195,27 +254,50 @@ class FleetView:
                 self.panel.render_charts(frame)
             if force_slow or now - self._last_text >= TEXT_PERIOD_S:
                 self._last_text = now
+                self.mission_state = frame.mission_state
+                self.outcome = self.run_folder.outcome(frame.mission_state,
+                                                       frame.mission_detail)
                 self.panel.render_text(frame, scene_summary=self.scene.summary(),
-                                       speed_label=self.speed_label)
-                if self.control_md is not None and frame.control_text:
-                    self.control_md.content = frame.control_text
-            if self.follow.value and frame.payload_known:
-                self._follow(ned_to_enu(frame.payload_position_ned_m))
+                                       speed_label=self.speed_label, outcome=self.outcome)
+                if self.control_md is not None:
+                    if frame.control_text:
+                        self.control_md.content = frame.control_text
+                    if frame.pause_wanted != self._seen_pause_wanted:
+                        # a click, or the physics refused one: the buttons say what is next
+                        self._seen_pause_wanted = frame.pause_wanted
+                        self._label_pause(frame.pause_wanted)
+            if self.follow.value and (frame.payload_known or frame.uav_known.any()):
+                self._follow(formation_points_enu(frame))
             elif self._follow_last:
                 self._follow_last.clear()
         self.frame_times_s.append(time.perf_counter() - start)
         self.ticks += 1
 
-    def _follow(self, payload_enu: np.ndarray) -> None:
+    def render_last(self, frame: Frame, *, send_s: float = 0.3) -> None:
+        """One last redraw as the view stops, the outcome read afresh from the run folder: a
+        browser whose server is gone keeps showing (dimmed) what it was sent last."""
+        self.run_folder.look_now()
+        self.render(frame, force_slow=True)
+        self.server.flush()
+        time.sleep(send_s)  # viser's flush only wakes its sender; give it the time to send
+
+    def _follow(self, points_enu: np.ndarray) -> None:
+        """Keep each browser's camera on the formation: the first time (just turned on, a new
+        browser) at the distance that frames it, then moved along with it (a user's orbit and
+        zoom are kept)."""
+        centre, radius = bounding_sphere_enu(points_enu)
         for cid, client in self.server.get_clients().items():
             if cid not in self._cam_ready:
                 continue
             cam = client.camera
             last = self._follow_last.get(cid)
-            if last is not None:
-                cam.position = cam.position + (payload_enu - last)  # look_at moves with it
-            cam.look_at = payload_enu
-            self._follow_last[cid] = payload_enu.copy()
+            if last is None:
+                d = framing_distance_m(radius, cam.fov, cam.aspect)
+                cam.position = centre + d * view_direction_enu()
+            else:
+                cam.position = cam.position + (centre - last)  # look_at moves with it
+            cam.look_at = centre
+            self._follow_last[cid] = centre.copy()
 
     def run(self, next_frame: Callable[[], Frame], *, stop: threading.Event,
             rate_hz: float = RATE_HZ) -> None:

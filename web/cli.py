@@ -115,7 +115,8 @@ def main_web(args: argparse.Namespace) -> int:
     server = _serve(args.host, args.port)
     access = ControlAccess.for_host(loopback=_loopback(server.get_host()),
                                     allow_control=args.allow_control)
-    view = FleetView(server, info, source="live")
+    view = FleetView(server, info, source="live",
+                     run_folder=Path(args.run_folder) if args.run_folder else None)
     view.add_live_controls(listener, initial_w20_m_s=mission.atmosphere.turbulence.w20_m_s,
                            access=access)
     listener.start()
@@ -124,6 +125,7 @@ def main_web(args: argparse.Namespace) -> int:
               access)
     try:
         view.run(state.snapshot, stop=stop)
+        view.render_last(state.snapshot())
     finally:
         listener.stop()
         _shutdown(server)
@@ -142,8 +144,10 @@ def main_replay(args: argparse.Namespace) -> int:
                          else None)
     stop = _stop_event()
     server = _serve(args.host, args.port)
-    view = FleetView(server, rec.info, source=f"replay of {Path(args.run).name}",
-                     speed_label="playback (sim s per wall s)")
+    run = Path(args.run)
+    view = FleetView(server, rec.info, source=f"replay of {run.name}",
+                     speed_label="playback (sim s per wall s)",
+                     run_folder=run if run.is_dir() else run.parent, live=False)
     _announce(server, f"replay {args.run}: {rec.t0_s:.1f} .. {rec.t1_s:.1f} s, "
                       f"{rec.info.n_uavs} UAVs")
     play(view, rec, stop=stop)
@@ -162,6 +166,9 @@ def add_web_commands(sub) -> None:
     w.add_argument("--physics", help="physics HOST:PORT for the controls "
                                      f"(default {contract.HOST}:{contract.PORT_PHYSICS} + offset)")
     w.add_argument("--port-offset", type=int, default=0, help="shift the default ports")
+    w.add_argument("--run-folder", help="where the ground station writes the run (its --out): "
+                                        "the page shows its outcome, the folder and the "
+                                        "replay command when the flight is over")
     w.add_argument("--allow-control", action="store_true",
                    help="bound beyond loopback: give the controls (pause, wind, gust) to "
                         "browsers that open the printed URL with its token (default: view only)")

@@ -64,6 +64,7 @@ class SceneInfo:
     given_path_ne_m: np.ndarray | None = None  # a given payload trajectory (circle missions)
     given_path_l_m: float = 0.0  # its formation size l
     heartbeat_timeout_s: float = 3.0  # a process silent this long is shown lost
+    start_l_m: float = 0.0  # the formation size l at the start (the camera frames it)
     _pinv: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -123,6 +124,7 @@ class SceneInfo:
             goal_radius_m=mission.completion.goal_radius_m,
             start_ne_m=np.array(mission.flight.start_ne_m, dtype=float),
             heartbeat_timeout_s=mission.failsafe.heartbeat_timeout_s,
+            start_l_m=mission.flight.start_l_m,
             given_path_ne_m=given,
             given_path_l_m=mission.trajectory.l_m if mission.trajectory is not None else 0.0)
 
@@ -166,6 +168,8 @@ class Frame:
     late_commands: int | None = None  # free-running physics: late motor commands so far
     lost_processes: tuple[str, ...] = ()  # heard, then silent for a heartbeat time-out
     processes_heard: int = 0  # fleet processes heard so far (physics, onboards, GCS)
+    paused: bool = False  # the physics acknowledged the view's pause (its clock stands)
+    pause_wanted: bool = False  # the view's last request was to pause
 
     @property
     def uav_known(self) -> np.ndarray:

@@ -73,6 +73,7 @@ class Listener:
         self._controls.put(("gust", tuple(float(x) for x in amplitude_ned_m_s), float(length_m)))
 
     def set_paused(self, paused: bool) -> None:
+        self.state.note_pause_request(bool(paused))
         self._controls.put(("pause", bool(paused)))
 
     def request_turbulence(self) -> None:

@@ -37,7 +37,12 @@ REFERENCE_RGB = (255, 120, 0)
 TRAIL_RGB = (20, 20, 20)
 PAYLOAD_RGB = (200, 30, 200)
 ZONE_RGB = (220, 50, 50)
-SAFETY_RGB = (255, 150, 30)
+SAFETY_RGB = (150, 20, 20)  # dark red: the zone's own, apart from the orange reference
+POLYTOPE_RGB = (120, 120, 120)
+GOAL_RGB = (40, 170, 60)
+GIVEN_PATH_RGB = (170, 170, 170)
+LABEL_SCREEN_SCALE = 0.8  # "UAV i": 12 CSS px x this, whatever the distance
+LABEL_HEIGHT_M = 1.2  # "UAV i" stands this far above its UAV (its bottom centre)
 
 
 def _ne_to_enu(ne: np.ndarray, down_m: float) -> np.ndarray:
@@ -47,7 +52,7 @@ def _ne_to_enu(ne: np.ndarray, down_m: float) -> np.ndarray:
 
 class FleetScene:
     def __init__(self, server: viser.ViserServer, info: SceneInfo, *,
-                 marker_scale: float = 3.0) -> None:
+                 marker_scale: float = 2.0) -> None:
         self.server = server
         self.info = info
         scene = server.scene
@@ -61,8 +66,9 @@ class FleetScene:
             body = scene.add_mesh_simple(f"/fleet/uav{i}/body", verts, faces,
                                          color=uav_colour(i), flat_shading=True,
                                          scale=marker_scale, cast_shadow=False)
-            scene.add_label(f"/fleet/uav{i}/label", f"UAV {i}", position=(0.0, 0.0, 1.2),
-                            anchor="bottom-center", font_screen_scale=0.8)
+            scene.add_label(f"/fleet/uav{i}/label", f"UAV {i}",
+                            position=(0.0, 0.0, LABEL_HEIGHT_M), anchor="bottom-center",
+                            font_screen_scale=LABEL_SCREEN_SCALE)
             self.uav_nodes.append(node)
             self.uav_bodies.append(body)
         self.payload = scene.add_icosphere("/payload", radius=0.12, color=PAYLOAD_RGB,
@@ -114,17 +120,17 @@ class FleetScene:
                                [z.edge_ends_ne_m(0)[0]])
             poly = _ne_to_enu(corners, -info.altitude_m)
             scene.add_line_segments(f"/zones/{k}/polytope", polyline_segments(poly),
-                                    (120, 120, 120), thickness=1.0, thickness_units="screen")
+                                    POLYTOPE_RGB, thickness=1.0, thickness_units="screen")
         g = _ne_to_enu(info.goal_ne_m, 0.0)[0]
-        scene.add_cylinder("/goal", radius=0.6, height=0.1, color=(40, 170, 60),
+        scene.add_cylinder("/goal", radius=0.6, height=0.1, color=GOAL_RGB,
                            position=tuple(g), cast_shadow=False)
         ring = _ne_to_enu(circle_ne(np.zeros(2), info.goal_radius_m), 0.0)
-        scene.add_line_segments("/goal/ring", polyline_segments(ring), (40, 170, 60),
+        scene.add_line_segments("/goal/ring", polyline_segments(ring), GOAL_RGB,
                                 thickness=2.0, thickness_units="screen")
         scene.add_label("/goal/label", "goal", position=(0.0, 0.0, 0.5), anchor="bottom-center")
         if info.given_path_ne_m is not None:
             path = _ne_to_enu(info.given_path_ne_m, info.payload_down_m(info.given_path_l_m))
-            scene.add_line_segments("/given_path", polyline_segments(path), (170, 170, 170),
+            scene.add_line_segments("/given_path", polyline_segments(path), GIVEN_PATH_RGB,
                                     thickness=1.5, thickness_units="screen")
         self.look_at_enu = _ne_to_enu(centre, -info.altitude_m / 2)[0]
         self.camera_offset_enu = size * np.array([-0.25, -0.75, 0.6])
@@ -218,9 +224,12 @@ class FleetScene:
     def summary(self) -> str:
         """What the scene holds now, read back from the scene handles."""
         uavs = sum(1 for n in self.uav_nodes if n.visible)
+        zones = f"{len(self.info.zones)} zones"
+        if uavs == 0 and not self.payload.visible:
+            return f"scene: {zones}; no telemetry from the fleet yet"
         wires = len(self.wires.points) if self.wires.visible else 0
         parts = [f"{uavs} UAVs", "payload" if self.payload.visible else "no payload",
-                 f"{wires} wires", f"{len(self.info.zones)} zones"]
+                 f"{wires} wires", zones]
         return "scene: " + " · ".join(parts)
 
 

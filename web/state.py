@@ -55,6 +55,9 @@ class LiveState:
         self._state, self._detail = "no ground station yet", ""
         self._w20: float | None = None
         self._control = ""
+        # pause: what the view last asked the physics for, and what the physics acknowledged
+        self._pause_wanted = False
+        self._paused = False
         self._zones = [Zone(tuple(z.centre_ne_m), z.radius_m) for z in info.zones]
         # way-points: target time (ms) -> (M, 2), NaN until that UAV's arrives
         self._wp: dict[int, np.ndarray] = {}
@@ -114,6 +117,28 @@ class LiveState:
                 case events.CommandAck(system=contract.SYS_PAYLOAD, command=command,
                                        result=result):
                     self._control = _ack_text(command, result)
+                    if command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
+                        if result == mavlink.MAV_RESULT_ACCEPTED:
+                            self._paused = self._pause_wanted
+                        else:  # refused: the clock is as it was
+                            self._pause_wanted = self._paused
+
+    # -- what the view itself did -------------------------------------------------------------
+    @property
+    def pause_wanted(self) -> bool:
+        """Whether the view's last pause request asked for a standing clock."""
+        with self._lock:
+            return self._pause_wanted
+
+    def note_pause_request(self, paused: bool) -> None:
+        """The view asked the physics to pause (True) or resume (False)."""
+        with self._lock:
+            self._pause_wanted = paused
+
+    def note_control(self, text: str) -> None:
+        """The answer the panel shows to a control (a refusal of the view itself)."""
+        with self._lock:
+            self._control = text
 
     def _on_waypoint(self, i: int, t_ms: int, ne: np.ndarray) -> None:
         row = self._wp.get(t_ms)
@@ -238,7 +263,8 @@ class LiveState:
                 history=History(slow["hist_t"], slow["hist_tension"], slow["e_t"], slow["e"]),
                 control_text=self._control, version=self._cache_version,
                 mpc_prediction_ne_m=slow["prediction"], late_commands=self._late,
-                lost_processes=self._lost_now(), processes_heard=self._heard_count())
+                lost_processes=self._lost_now(), processes_heard=self._heard_count(),
+                paused=self._paused, pause_wanted=self._pause_wanted)
 
 
 def _process_name(beat: events.Heartbeat) -> str:
