@@ -119,6 +119,25 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     if args.free_running and math.isinf(speed):
         raise ValueError("--free-running needs a finite --speed (it steps by the wall clock)")
     code = None
+    told: list[dict] = []  # the outcome, once told while the web view stayed up
+
+    def _web_stays(metrics: dict) -> None:
+        """The flight is over, the web view still shows its end: tell the outcome, then keep
+        the page up until Ctrl-C (or SIGTERM)."""
+        for line in outcome_lines(metrics, out):
+            print(line, flush=True)
+        told.append(metrics)
+        print(f"sitl: the web view http://127.0.0.1:{args.port} keeps showing the flight's "
+              "end; Ctrl-C closes it", file=sys.stderr, flush=True)
+        try:
+            while True:
+                signal.pause()
+        except KeyboardInterrupt:
+            pass
+
+    # a person at a terminal may be watching the page; a script is not and expects the end
+    stays = (not args.no_web and not args.json and sys.stdin.isatty()
+             and sys.stdout.isatty())
     try:
         metrics = run_sitl(mission, out, speed=speed, free_running=args.free_running,
                            standin=args.autopilot_standin,
@@ -126,7 +145,8 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
                            web_port=None if args.no_web else args.port,
                            port_offset=args.port_offset, launched_unix_s=launched,
                            link_shaping=shaping, signing_key=_sitl_signing_key(args),
-                           log=lambda s: print(s, file=sys.stderr, flush=True))
+                           log=lambda s: print(s, file=sys.stderr, flush=True),
+                           after_flight=_web_stays if stays else None)
     except SitlError as exc:
         print(f"slungload sitl: {exc}", file=sys.stderr)
         metrics, code = exc.outcome_metrics(), 1
@@ -138,7 +158,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         code = 130
     if args.json:
         _print_result(metrics, True)
-    else:
+    elif not told:
         for line in outcome_lines(metrics, out):
             print(line, flush=True)
     if code is not None:

@@ -18,6 +18,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -221,12 +222,15 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
              web_port: int | None = None, port_offset: int = 0, log=print,
              launched_unix_s: float | None = None,
              link_shaping: LinkShaping | None = None,
-             signing_key: bytes | None | str = "new") -> dict:
+             signing_key: bytes | None | str = "new",
+             after_flight: Callable[[dict], None] | None = None) -> dict:
     """Fly the mission with real processes; returns the metrics object (raises SitlError if a
     process died). The clock is lockstep throttled to ``speed`` x real time (``inf``: as fast
     as the host allows), or with ``free_running`` the physics steps by the wall clock with the
     newest commands. ``link_shaping``: loss and delay at the socket of every process (each
-    logs what its shaper did when it exits)."""
+    logs what its shaper did when it exits). ``after_flight(metrics)``: with the web view on,
+    called when the flight is over and every other process has stopped, the web view still
+    showing the flight's end (the caller tells the outcome and waits); it is stopped after."""
     if free_running and not math.isfinite(speed):
         raise ValueError("free_running needs a finite speed")
     launched = time.time() if launched_unix_s is None else launched_unix_s
@@ -256,6 +260,8 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
                         launched_unix_s=launched, log=log)
     supervisor = EventLog(out_dir / "events.jsonl")  # the launcher's events, beside the GCS's
     died: Child | None = None
+    web: Child | None = None
+    flown = False  # the flight ended by itself (not interrupted): the web view may stay
     try:
         phys = ["physics", *common, "--stats", str(out_dir / "physics_stats.json")]
         phys += ["--lockstep"] if math.isinf(speed) else ["--speed", repr(speed)]
@@ -277,13 +283,12 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
         gcs += ["--forward", f"127.0.0.1:{ports.gcs_forward}"]
         if web_port is not None:
             gcs += ["--forward", f"127.0.0.1:{ports.web}"]
-            children.append(_spawn("web", ["web", "--port", str(web_port), "--listen",
-                                           f"127.0.0.1:{ports.web}",
-                                           "--physics",
-                                           f"127.0.0.1:{ports.physics}",
-                                           "--mission", str(mission_file), *shaping, *keyed],
-                                   log_dir,
-                                   essential=False))
+            web = _spawn("web", ["web", "--port", str(web_port), "--listen",
+                                 f"127.0.0.1:{ports.web}", "--physics",
+                                 f"127.0.0.1:{ports.physics}", "--mission", str(mission_file),
+                                 "--run-folder", str(out_dir), *shaping, *keyed],
+                         log_dir, essential=False)
+            children.append(web)
             log(f"sitl: web view on http://127.0.0.1:{web_port}")
         ground = _spawn("gcs", gcs, log_dir)
         children.append(ground)
@@ -292,6 +297,7 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
         log(f"sitl: {len(children)} processes started ({clock_text(speed, free_running=free_running)}); "
             f"logs in {log_dir}")
         died = _supervise(children, ground, story, supervisor, log)
+        flown = True
     except KeyboardInterrupt:
         story.poll()
         supervisor.write("interrupted", sim_s=None, t_s=story.mission_time_s,
@@ -300,25 +306,35 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
             f"{STOP_GRACE_S:g} s for the ground station to write {out_dir})")
         raise
     finally:
+        stays = web if flown and after_flight is not None else None
         with _signals_held(log):
-            _stop_all(children, log=log)
+            _stop_all([c for c in children if c is not stays], log=log)
         supervisor.close()
-    story.poll()
-    metrics_path = out_dir / "metrics.json"
-    metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else None
-    if died is not None:
-        reason = died.died_text()
-        if metrics is not None:  # the ground station's metrics, with the reason first
-            metrics = dict(metrics, completed=False,
-                           failure_reason="; ".join(filter(None, (reason,
-                                                                  metrics["failure_reason"]))),
-                           process_exit=_exit_fields(died))
-            atomic_file.write_text(metrics_path, json.dumps(metrics, indent=2) + "\n")
-        raise SitlError(reason, details=died.tail(), metrics=metrics,
-                        sim_time_s=story.mission_time_s)
-    if metrics is None:
-        raise SitlError("the ground station wrote no metrics", details=ground.tail(),
-                        sim_time_s=story.mission_time_s)
+    try:
+        story.poll()
+        metrics_path = out_dir / "metrics.json"
+        metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else None
+        error = None
+        if died is not None:
+            reason = died.died_text()
+            if metrics is not None:  # the ground station's metrics, with the reason first
+                metrics = dict(metrics, completed=False,
+                               failure_reason="; ".join(filter(None, (
+                                   reason, metrics["failure_reason"]))),
+                               process_exit=_exit_fields(died))
+                atomic_file.write_text(metrics_path, json.dumps(metrics, indent=2) + "\n")
+            error = SitlError(reason, details=died.tail(), metrics=metrics,
+                              sim_time_s=story.mission_time_s)
+        elif metrics is None:
+            error = SitlError("the ground station wrote no metrics", details=ground.tail(),
+                              sim_time_s=story.mission_time_s)
+        if stays is not None and stays.proc.poll() is None:
+            after_flight(metrics if error is None else error.outcome_metrics())
+    finally:
+        if stays is not None:
+            _stop_all([stays], log=log)
+    if error is not None:
+        raise error
     return metrics
 
 
