@@ -69,6 +69,58 @@ def node_position(page, name: str) -> list[float] | None:
                          " return p ? p.position : null; }", name)
 
 
+VIEWPORT = {"width": 1600, "height": 1000}  # the issue's screen (issue 16)
+
+_SCENE_VIEW = """([names, offsets]) => {
+    const m = window.__viserMutable, cam = m.camera, canvas = m.canvas;
+    if (!cam || !canvas) return null;
+    cam.updateMatrixWorld();
+    const r = canvas.getBoundingClientRect(), V = cam.position.constructor;
+    const c = cam.matrixWorld.elements, nodes = {};
+    const points = names.map((n) => [n, n, [0, 0, 0]]).concat(offsets);
+    for (const [key, n, local] of points) {
+        const ref = m.nodeRefFromName[n], obj = ref && (ref.current ?? ref);
+        if (!obj || !obj.matrixWorld) { nodes[key] = null; continue; }
+        obj.updateWorldMatrix(true, false);
+        const p = obj.localToWorld(new V(...local)), q = p.clone().project(cam);
+        nodes[key] = {world: p.toArray(),
+                      px: [r.x + (q.x + 1) / 2 * r.width, r.y + (1 - q.y) / 2 * r.height],
+                      in_front: q.z > -1 && q.z < 1};
+    }
+    return {canvas: [r.x, r.y, r.width, r.height], fov_deg: cam.fov, aspect: cam.aspect,
+            position: cam.position.toArray(), forward: [-c[8], -c[9], -c[10]], nodes};
+}"""
+
+
+def scene_view(page, names: list[str],
+               offsets: dict[str, tuple[str, tuple[float, float, float]]] | None = None
+               ) -> dict | None:
+    """The browser's camera (position, forward, fov, aspect), the canvas rectangle (CSS px)
+    and, for each named scene node, its world position and where three.js' own projection
+    puts it on the page (None for a node not in the scene yet). ``offsets``: more points,
+    key -> (node, position in that node's frame), for what is no three.js object of its own
+    (viser draws every label in one instanced mesh)."""
+    extra = [[k, n, list(p)] for k, (n, p) in (offsets or {}).items()]
+    return page.evaluate(_SCENE_VIEW, [names, extra])
+
+
+_ON_SCREEN = """(el) => {
+    const r = el.getBoundingClientRect();
+    const inside = r.width > 0 && r.height > 0 && r.left >= 0 && r.top >= 0
+        && r.right <= window.innerWidth && r.bottom <= window.innerHeight;
+    const hit = inside && document.elementFromPoint(r.left + r.width / 2, r.top + r.height / 2);
+    return {shown: !!hit && (el.contains(hit) || hit.contains(el)),
+            rect: [r.left, r.top, r.right, r.bottom]};
+}"""
+
+
+def on_screen(locator) -> dict:
+    """Whether the element is on the screen as the page is now, unscrolled: inside the
+    viewport and the topmost thing at its centre (not clipped by a scrolled panel, not covered
+    by a tooltip); with its rectangle."""
+    return locator.evaluate(_ON_SCREEN)
+
+
 def slider(page, label: str):
     """(track, thumb) of the GUI slider labelled ``label``."""
     row = page.get_by_text(label, exact=True).locator(

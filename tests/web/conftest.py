@@ -37,8 +37,8 @@ def browser():
 
 @pytest.fixture(scope="session")
 def flight(browser, tmp_path_factory):
-    """One klausen-circle SITL flight watched in the browser; its run folder keeps the
-    screenshot (web_view.png)."""
+    """One klausen-circle SITL flight watched in the browser; its run folder keeps a
+    screenshot of each state the page went through (web/*.png)."""
     from web_flight import fly_and_watch
 
     return fly_and_watch(browser, tmp_path_factory.mktemp("web_live") / "run")

@@ -7,7 +7,7 @@ from __future__ import annotations
 import re
 
 import pytest
-from browser_helpers import PAGE_S, PY, Proc, free_offset, start_web, wait_for_text
+from browser_helpers import PAGE_S, PY, VIEWPORT, Proc, free_offset, start_web, wait_for_text
 
 from mavlink_fleet import contract
 
@@ -19,7 +19,7 @@ GUST = r"\[physics\] gust .* triggered at t ="
 def _open(browser, url: str, web, page_says: str, web_says: str):
     """A new page at ``url`` once it shows ``page_says`` and the web view logged ``web_says``;
     (the page, its "Trigger gust" button)."""
-    page = browser.new_page(viewport={"width": 1400, "height": 860})
+    page = browser.new_page(viewport=VIEWPORT)
     page.goto(url)
     wait_for_text(page, page_says, PAGE_S)
     web.wait_stderr(web_says, PAGE_S)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import re
 
 import pytest
-from browser_helpers import PAGE_S, PY, Proc, free_offset, start_web, wait_for_text
+from browser_helpers import PAGE_S, PY, VIEWPORT, Proc, free_offset, start_web, wait_for_text
 
 from mavlink_fleet import contract
 
@@ -27,11 +27,12 @@ def test_pause_and_resume_reach_the_physics(browser, tmp_path):
         web, url = start_web(["web", "--listen", f"127.0.0.1:{contract.Ports.shifted(off).gcs_forward}",
                               "--physics", f"127.0.0.1:{ports.physics}",
                               "--mission", "klausen-circle"], tmp_path / "web.log")
-        page = browser.new_page(viewport={"width": 1400, "height": 860})
+        page = browser.new_page(viewport=VIEWPORT)
         page.goto(url)
         wait_for_text(page, "mission state:", PAGE_S)
         page.get_by_role("button", name="Pause").click()
         wait_for_text(page, r"physics: pause/resume accepted", PAGE_S)
+        wait_for_text(page, r"mission state: paused", PAGE_S)  # once the physics said so
         physics.wait_stderr("paused", PAGE_S)
         page.get_by_role("button", name="Resume").click()  # the button now offers to resume
         physics.wait_stderr("resumed", PAGE_S)

@@ -32,7 +32,7 @@ def test_simulation_time_advances_in_the_panel(flight):
 def test_canvas_shows_the_scene(flight):
     stats = flight.canvas  # web_flight: what an empty canvas and a flight's scene measure
     assert (stats["std"] > CANVAS_MIN_STD and stats["coloured_px"] > CANVAS_MIN_COLOURED), stats
-    assert (flight.run / "web_view.png").stat().st_size > 20_000
+    assert (flight.run / "web" / "2_flying.png").stat().st_size > 20_000
 
 
 def test_m_uavs_and_the_payload_are_in_the_browser_scene(flight):

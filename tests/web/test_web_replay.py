@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 from browser_helpers import (
     PAGE_S,
+    VIEWPORT,
     checkbox,
     click_slider,
     node_position,
     page_text,
+    scene_view,
     sim_time_s,
     start_web,
     wait_for_sim_time_after,
@@ -25,6 +27,7 @@ from browser_helpers import (
 from common.frames import ned_to_enu
 from groundstation.run_series import RunSeries
 from slungload.run_folder import load_series
+from web.camera import framing_distance_m
 from web.replay import Recording
 
 pytestmark = pytest.mark.slow  # a SITL flight watched in the browser
@@ -33,7 +36,7 @@ pytestmark = pytest.mark.slow  # a SITL flight watched in the browser
 @pytest.fixture(scope="module")
 def replay_page(browser, flight):
     web, url = start_web(["replay", str(flight.run)], flight.run / "logs" / "replay.log")
-    page = browser.new_page(viewport={"width": 1400, "height": 860})
+    page = browser.new_page(viewport=VIEWPORT)
     try:
         page.goto(url)
         wait_for_text(page, r"mission state: \w+", PAGE_S)
@@ -117,57 +120,85 @@ def test_play_advances_the_replay(flight, replay_page):
     assert wall1 - wall0 <= 3.0 * (t1 - t0) + 6.0, (t0, t1, wall1 - wall0)
 
 
-_CAMERA_VIEW = """() => {
-    const m = window.__viserMutable, cam = m.camera;
-    const ref = m.nodeRefFromName["/payload"], load = ref && (ref.current ?? ref);
-    if (!load || !load.matrixWorld) return null;
-    cam.updateMatrixWorld(); load.updateMatrixWorld();
-    const c = cam.matrixWorld.elements, p = load.matrixWorld.elements;
-    return {position: cam.position.toArray(), at: [c[12], c[13], c[14]],
-            forward: [-c[8], -c[9], -c[10]], payload: [p[12], p[13], p[14]]};
-}"""
+def _formation_centre_at(series: RunSeries, t_s: float) -> np.ndarray:
+    """The centre of the box around the UAVs and the payload at ``t_s`` (ENU)."""
+    j = _index_at(series, t_s)
+    pts = ned_to_enu(np.vstack([series.uav_position_ned_m[j],
+                                series.payload_position_ned_m[j][None]]))
+    return (pts.min(axis=0) + pts.max(axis=0)) / 2
 
 
-def _camera_on_payload(page, series: RunSeries, t_s: float) -> np.ndarray:
-    """The browser camera's position once it looks at the payload drawn where the recording
-    has it at ``t_s``, and has stood still between two looks (the follow camera's messages
-    land with the frames after the one that moved the payload)."""
+def _camera_on_formation(page, series: RunSeries, t_s: float) -> np.ndarray:
+    """The browser camera's position once it looks at the centre of the formation drawn where
+    the recording has it at ``t_s``, and has stood still between two looks (the follow
+    camera's messages land with the frames after the one that moved the formation)."""
     want = _payload_at(series, t_s)
+    names = [f"/fleet/uav{i}" for i in range(1, series.n_uavs + 1)] + ["/payload"]
     last: dict = {}
 
     def following():
-        view = page.evaluate(_CAMERA_VIEW)
-        if view is None or not np.allclose(node_position(page, "/payload"), want, atol=1e-3):
+        view = scene_view(page, names)
+        if view is None or any(view["nodes"][n] is None for n in names) or not np.allclose(
+                node_position(page, "/payload"), want, atol=1e-3):
             return None
-        to_load = np.subtract(view["payload"], view["at"])
-        cos = np.dot(view["forward"], to_load) / (np.linalg.norm(view["forward"])
-                                                 * np.linalg.norm(to_load))
+        pts = np.array([view["nodes"][n]["world"] for n in names])  # three.js' frame
+        to_centre = (pts.min(axis=0) + pts.max(axis=0)) / 2 - np.array(view["position"])
+        cos = np.dot(view["forward"], to_centre) / (np.linalg.norm(view["forward"])
+                                                   * np.linalg.norm(to_centre))
         pos = np.array(view["position"])
         steady = "pos" in last and np.allclose(pos, last["pos"], atol=1e-6)
         last.update(pos=pos, cos=cos)
         return (pos,) if steady and cos > np.cos(np.radians(0.5)) else None
 
-    (pos,) = wait_until(following, PAGE_S, lambda: f"the camera does not look at the payload at "
-                                                 f"t = {t_s} s: {last}", poll_s=0.3)
+    (pos,) = wait_until(following, PAGE_S, lambda: f"the camera does not look at the formation "
+                                                 f"at t = {t_s} s: {last}", poll_s=0.3)
     return pos
 
 
-def test_follow_camera_keeps_the_payload_in_view(flight, replay_page):
+def test_follow_camera_keeps_the_formation_in_view(flight, replay_page):
+    """On by default; the camera translates with the formation's centre."""
     page = replay_page
     series, _ = load_series(flight.run)
-    checkbox(page, "Follow payload").click()
-    try:
-        pairs = []
-        for fraction in (0.5, 0.8):
-            t_set = _set_time(page, series, fraction)
-            pairs.append((_camera_on_payload(page, series, t_set), _payload_at(series, t_set)))
-    finally:
-        checkbox(page, "Follow payload").click()
-    (cam_a, load_a), (cam_b, load_b) = pairs
-    # the camera translates with the payload (three.js frame: compare lengths, not axes)
-    moved = np.linalg.norm(load_b - load_a)
+    assert checkbox(page, "Follow the formation").is_checked()
+    pairs = []
+    for fraction in (0.5, 0.8):
+        t_set = _set_time(page, series, fraction)
+        pairs.append((_camera_on_formation(page, series, t_set),
+                      _formation_centre_at(series, t_set)))
+    (cam_a, centre_a), (cam_b, centre_b) = pairs
+    # (three.js frame against ENU: compare lengths, not axes)
+    moved = np.linalg.norm(centre_b - centre_a)
     assert moved > 3.0
     assert np.linalg.norm(cam_b - cam_a) == pytest.approx(moved, rel=0.05)
+
+
+def _camera_distance_and_framing_m(page, n_uavs: int) -> tuple[float, float]:
+    """(the camera's distance from the formation's centre, the distance web.camera frames the
+    formation at with the browser's own fov and aspect), from the browser's scene."""
+    names = [f"/fleet/uav{i}" for i in range(1, n_uavs + 1)] + ["/payload"]
+    view = scene_view(page, names)
+    pts = np.array([view["nodes"][n]["world"] for n in names])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    dist = float(np.linalg.norm(np.array(view["position"]) - (lo + hi) / 2))
+    framing = framing_distance_m(float(np.linalg.norm(hi - lo) / 2),
+                                 np.radians(view["fov_deg"]), view["aspect"])
+    return dist, framing
+
+
+def test_whole_mission_then_follow_zooms_back_to_the_formation(flight, replay_page):
+    page = replay_page
+    n = flight.n_uavs
+    page.get_by_role("button", name="Show the whole mission").click()
+    wait_until(lambda: not checkbox(page, "Follow the formation").is_checked(), PAGE_S,
+               "the whole mission did not stop the follow camera")
+    far = wait_until(lambda: (d := _camera_distance_and_framing_m(page, n))[0] > 2 * d[1]
+                     and d, PAGE_S, "the camera did not move away to the whole mission")
+    checkbox(page, "Follow the formation").click()
+    near = wait_until(lambda: (d := _camera_distance_and_framing_m(page, n))[0]
+                      == pytest.approx(d[1], rel=0.02) and d, PAGE_S,
+                      lambda: f"following again, the camera is not at the framing distance: "
+                              f"{_camera_distance_and_framing_m(page, n)}")
+    print(f"whole mission from {far[0]:.0f} m, the formation framed from {near[0]:.1f} m")
 
 
 def test_tlog_and_run_folder_replay_the_same_flight(flight):
