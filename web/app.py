@@ -13,7 +13,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,25 @@ from web.scene import FleetScene
 RATE_HZ = 25.0
 TEXT_PERIOD_S = 0.2
 SLOW_PERIOD_S = 0.5
+# A browser reports its camera some frames after the server moved it, and may report a move
+# half applied (the new position, the old look-at): a reported position within POSE_TOL_M of
+# one of the last FOLLOW_ECHO_N the follow camera sent (2 s at 25 Hz) is its echo. Adding the
+# formation's step to a reported position, or taking the offset of every report, drifted the
+# camera away from the formation (or into it) over a paper-obstacles flight.
+POSE_TOL_M = 0.01
+FOLLOW_ECHO_N = 50
+
+
+@dataclass
+class _Follow:
+    """The follow camera of one browser: its offset from the formation's centre (m), and the
+    positions it sent lately (their echoes are not the user's)."""
+
+    offset_m: np.ndarray
+    radius_m: float  # the formation's sphere it was framed for
+    aspect: float  # the canvas it was framed for
+    user_moved: bool = False  # the user orbited or zoomed since
+    sent: deque = field(default_factory=lambda: deque(maxlen=FOLLOW_ECHO_N))
 
 
 @dataclass(frozen=True)
@@ -102,7 +121,7 @@ class FleetView:
         scale.on_update(lambda _: self.scene.set_marker_scale(scale.value))
         whole.on_click(self._show_whole_mission)
         self._cam_ready: set[int] = set()
-        self._follow_last: dict[int, np.ndarray] = {}
+        self._follows: dict[int, _Follow] = {}  # per browser, while following
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(lambda c: self._cam_ready.discard(c.client_id))
         self._last_text = -np.inf
@@ -122,7 +141,25 @@ class FleetView:
             cam.look_at = tuple(self.scene.look_at_enu)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        client.camera.on_update(lambda cam: self._cam_ready.add(cam.client.client_id))
+        client.camera.on_update(self._on_camera)
+
+    def _on_camera(self, cam: viser.CameraHandle) -> None:
+        """A browser's camera report: one the follow camera sent (late, or half applied), or
+        the user's own orbit or zoom, whose offset the follow camera keeps from then on."""
+        cid = cam.client.client_id
+        self._cam_ready.add(cid)
+        follow = self._follows.get(cid)
+        if follow is None:
+            return
+        position = np.asarray(cam.position)
+        if not any(np.allclose(position, p, atol=POSE_TOL_M) for p in tuple(follow.sent)):
+            follow.offset_m = position - np.asarray(cam.look_at)
+            follow.user_moved = True
+        elif not follow.user_moved and abs(cam.aspect - follow.aspect) > 0.02:
+            # the canvas changed (the panels docked after the first report): framed anew
+            follow.aspect = cam.aspect
+            follow.offset_m = framing_distance_m(follow.radius_m, cam.fov, cam.aspect) \
+                * view_direction_enu()
 
     # -- controls ---------------------------------------------------------------------------
     def add_live_controls(self, listener, *, initial_w20_m_s: float,
@@ -266,10 +303,12 @@ class FleetView:
                         # a click, or the physics refused one: the buttons say what is next
                         self._seen_pause_wanted = frame.pause_wanted
                         self._label_pause(frame.pause_wanted)
-            if self.follow.value and (frame.payload_known or frame.uav_known.any()):
+            # framed once the whole formation is known (its first telemetry comes UAV by UAV:
+            # framing two of four would leave the camera too close for the whole)
+            if self.follow.value and frame.payload_known and frame.uav_known.all():
                 self._follow(formation_points_enu(frame))
-            elif self._follow_last:
-                self._follow_last.clear()
+            elif self._follows:
+                self._follows.clear()
         self.frame_times_s.append(time.perf_counter() - start)
         self.ticks += 1
 
@@ -283,21 +322,25 @@ class FleetView:
 
     def _follow(self, points_enu: np.ndarray) -> None:
         """Keep each browser's camera on the formation: the first time (just turned on, a new
-        browser) at the distance that frames it, then moved along with it (a user's orbit and
-        zoom are kept)."""
+        browser) at the distance that frames it, then at the same offset from it, which only
+        the user changes (orbit, zoom: ``_on_camera``)."""
         centre, radius = bounding_sphere_enu(points_enu)
         for cid, client in self.server.get_clients().items():
             if cid not in self._cam_ready:
                 continue
             cam = client.camera
-            last = self._follow_last.get(cid)
-            if last is None:
+            follow = self._follows.get(cid)
+            if follow is None:
                 d = framing_distance_m(radius, cam.fov, cam.aspect)
-                cam.position = centre + d * view_direction_enu()
-            else:
-                cam.position = cam.position + (centre - last)  # look_at moves with it
+                follow = self._follows[cid] = _Follow(d * view_direction_enu(), radius,
+                                                      cam.aspect)
+                print(f"[web] browser {cid}: the camera frames the formation (radius "
+                      f"{radius:.1f} m) from {d:.1f} m (fov {np.degrees(cam.fov):.0f} deg, "
+                      f"aspect {cam.aspect:.2f})", file=sys.stderr, flush=True)
+            position = centre + follow.offset_m
+            follow.sent.append(position)
+            cam.position = position
             cam.look_at = centre
-            self._follow_last[cid] = centre.copy()
 
     def run(self, next_frame: Callable[[], Frame], *, stop: threading.Event,
             rate_hz: float = RATE_HZ) -> None:

@@ -16,8 +16,10 @@ TENSION_STOPS = ((0.0, (40, 90, 230)), (0.4, (30, 190, 120)), (0.7, (250, 200, 2
                  (1.0, (230, 40, 30)))
 SLACK_RGB = (150, 150, 150)
 
-_PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189), (140, 86, 75),
-            (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207), (214, 39, 40))
+# Matplotlib's ten, orange last: the payload reference is orange, and UAV 2's way-points
+# drawn in the same orange beside it read as one line
+_PALETTE = ((31, 119, 180), (44, 160, 44), (148, 103, 189), (140, 86, 75), (227, 119, 194),
+            (127, 127, 127), (188, 189, 34), (23, 190, 207), (214, 39, 40), (255, 127, 14))
 
 
 def uav_colour(uav_id: int) -> tuple[int, int, int]:

@@ -11,7 +11,8 @@ Scene tree (names are stable: tests and the browser's scene tree refer to them):
     /given_path                   the given payload trajectory (circle missions)
     /fleet/uav<i>                 UAV i position;  /body its quadrotor mesh (attitude), /label
     /payload                      the payload
-    /wires                        UAV-payload wires, coloured by tension
+    /formation                    a frame at the payload; /wires the UAV-payload wires in it,
+                                  coloured by tension
     /reference                    payload reference path (from the way-points)
     /trail                        payload's actual path
     /waypoints, /waypoint_lines   each UAV's way-point buffer (last N received)
@@ -74,7 +75,13 @@ class FleetScene:
         self.payload = scene.add_icosphere("/payload", radius=0.12, color=PAYLOAD_RGB,
                                            subdivisions=2, scale=marker_scale, visible=False)
         dummy = np.zeros((1, 2, 3))
-        self.wires = scene.add_line_segments("/wires", dummy, (0, 0, 0), thickness=3.0,
+        # The wires hang from a frame moved to the payload at every frame: the browser moves a
+        # node in the frame the message arrives (as it moves the UAVs and the payload) but
+        # redraws a changed line a few frames later on a busy machine, and wires drawn in world
+        # coordinates trailed metres behind a moving formation. In the frame, a late redraw
+        # only shows the formation's shape a little late.
+        self.formation = scene.add_frame("/formation", show_axes=False)
+        self.wires = scene.add_line_segments("/formation/wires", dummy, (0, 0, 0), thickness=3.0,
                                              thickness_units="screen", visible=False)
         self.reference = scene.add_line_segments("/reference", dummy, REFERENCE_RGB,
                                                  thickness=3.0, thickness_units="screen",
@@ -85,7 +92,7 @@ class FleetScene:
                                                 thickness=1.5, thickness_units="screen",
                                                 visible=False)
         self.waypoints = scene.add_point_cloud("/waypoints", np.zeros((1, 3)), (0, 0, 0),
-                                               point_size=0.22, point_shape="circle",
+                                               point_size=0.12, point_shape="circle",
                                                visible=False)
         self.active_edges = scene.add_line_segments("/zones/active_edges", dummy, (0, 0, 0),
                                                     thickness=4.0, thickness_units="screen",
@@ -155,8 +162,9 @@ class FleetScene:
             self.payload.position = p
             self.payload.visible = True
             if known.any():
-                seg = np.stack([pos_enu[known], np.broadcast_to(p, (known.sum(), 3))], axis=1)
+                seg = np.stack([pos_enu[known] - p, np.zeros((known.sum(), 3))], axis=1)
                 rgb = tension_colours(frame.wire_tension_n[known], self.info.tension_scale_max_n)
+                self.formation.position = p
                 self.wires.points = seg.astype(np.float32)
                 self.wires.colors = np.repeat(rgb[:, None, :], 2, axis=1)
                 self.wires.visible = True

@@ -40,7 +40,7 @@ def test_m_uavs_and_the_payload_are_in_the_browser_scene(flight):
     uavs = sorted(k for k in tree if re.fullmatch(r"/fleet/uav\d+", k))
     assert uavs == sorted(f"/fleet/uav{i}" for i in range(1, flight.n_uavs + 1))
     assert all(tree[k] for k in uavs), "a UAV node is hidden"
-    assert tree.get("/payload") and tree.get("/wires")
+    assert tree.get("/payload") and tree.get("/formation/wires")
     assert tree.get("/mpc_prediction"), "the onboards' MPC predictions are not drawn"
     # placed where the telemetry says: UAVs at the flight altitude (z up), payload below them
     z_uav = np.array([p[2] for p in flight.uav_positions])

@@ -231,6 +231,7 @@ def fly_and_watch(browser, run):
         obs.charts_text = page.locator(".u-legend").all_inner_texts()
         page.get_by_role("button", name="Resume").click()
         obs.resumed_state = wait_for_text(page, r"mission state: (flying)", CONTROL_S).group(1)
+        _shoot(page, run, "2_flying")
 
         # turbulence: drive the slider in the page, then ask the physics
         obs.slider_value = click_slider(page, "Turbulence W20", 0.6)
@@ -251,7 +252,6 @@ def fly_and_watch(browser, run):
         obs.payload_position = node_position(page, "/payload")
         obs.text = page_text(page)
         obs.canvas = _settled_canvas(page)
-        _shoot(page, run, "2_flying")
 
         gcs.proc.wait(timeout=FLIGHT_S)
         obs.gcs_code = gcs.proc.returncode
