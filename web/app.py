@@ -44,6 +44,7 @@ SLOW_PERIOD_S = 0.5
 # camera away from the formation (or into it) over a paper-obstacles flight.
 POSE_TOL_M = 0.01
 FOLLOW_ECHO_N = 50
+CAMERA_SETTLE_S = 3.0  # a browser that never reports the view's fov is followed after this
 
 
 @dataclass
@@ -54,6 +55,7 @@ class _Follow:
     offset_m: np.ndarray
     radius_m: float  # the formation's sphere it was framed for
     aspect: float  # the canvas it was framed for
+    fov_rad: float  # the field of view it was framed for
     user_moved: bool = False  # the user orbited or zoomed since
     sent: deque = field(default_factory=lambda: deque(maxlen=FOLLOW_ECHO_N))
 
@@ -120,10 +122,11 @@ class FleetView:
                                           hint="UAVs and payload drawn this many times their size")
         scale.on_update(lambda _: self.scene.set_marker_scale(scale.value))
         whole.on_click(self._show_whole_mission)
-        self._cam_ready: set[int] = set()
+        self._cam_ready: set[int] = set()  # browsers whose camera the view may move
+        self._cam_first_report: dict[int, float] = {}
         self._follows: dict[int, _Follow] = {}  # per browser, while following
         server.on_client_connect(self._on_connect)
-        server.on_client_disconnect(lambda c: self._cam_ready.discard(c.client_id))
+        server.on_client_disconnect(self._on_disconnect)
         self._last_text = -np.inf
         self._last_slow = -np.inf
         self._slow_version = -1
@@ -143,11 +146,22 @@ class FleetView:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         client.camera.on_update(self._on_camera)
 
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        self._cam_ready.discard(client.client_id)
+        self._cam_first_report.pop(client.client_id, None)
+        self._follows.pop(client.client_id, None)
+
     def _on_camera(self, cam: viser.CameraHandle) -> None:
         """A browser's camera report: one the follow camera sent (late, or half applied), or
         the user's own orbit or zoom, whose offset the follow camera keeps from then on."""
         cid = cam.client.client_id
-        self._cam_ready.add(cid)
+        if cid not in self._cam_ready:
+            # the browser's first reports come before it has taken the initial camera (its own
+            # fov, pose): following from them, that pose arriving later looked like the user's
+            first = self._cam_first_report.setdefault(cid, time.monotonic())
+            if abs(cam.fov - FOV_RAD) < 0.01 or time.monotonic() - first > CAMERA_SETTLE_S:
+                self._cam_ready.add(cid)
+            return
         follow = self._follows.get(cid)
         if follow is None:
             return
@@ -155,9 +169,11 @@ class FleetView:
         if not any(np.allclose(position, p, atol=POSE_TOL_M) for p in tuple(follow.sent)):
             follow.offset_m = position - np.asarray(cam.look_at)
             follow.user_moved = True
-        elif not follow.user_moved and abs(cam.aspect - follow.aspect) > 0.02:
-            # the canvas changed (the panels docked after the first report): framed anew
-            follow.aspect = cam.aspect
+        elif not follow.user_moved and (abs(cam.aspect - follow.aspect) > 0.02
+                                        or abs(cam.fov - follow.fov_rad) > 0.01):
+            # the canvas changed (the panels docked, the view's fov came after the first
+            # report): framed anew
+            follow.aspect, follow.fov_rad = cam.aspect, cam.fov
             follow.offset_m = framing_distance_m(follow.radius_m, cam.fov, cam.aspect) \
                 * view_direction_enu()
 
@@ -333,7 +349,7 @@ class FleetView:
             if follow is None:
                 d = framing_distance_m(radius, cam.fov, cam.aspect)
                 follow = self._follows[cid] = _Follow(d * view_direction_enu(), radius,
-                                                      cam.aspect)
+                                                      cam.aspect, cam.fov)
                 print(f"[web] browser {cid}: the camera frames the formation (radius "
                       f"{radius:.1f} m) from {d:.1f} m (fov {np.degrees(cam.fov):.0f} deg, "
                       f"aspect {cam.aspect:.2f})", file=sys.stderr, flush=True)
