@@ -64,6 +64,16 @@ def test_state_time_controls_and_legend_are_shown_unscrolled(flight):
     assert hidden == {}, f"not on the {VIEWPORT} screen unscrolled: {hidden}"
 
 
+def test_the_sliders_tooltip_leaves_the_pause_button_clear(flight):
+    """The tooltip (up: it was waited for visible; it takes no pointer, so it is compared by
+    its rectangle) meets not the button, which stays the topmost thing at its centre."""
+    t, b = flight.tooltip["rect"], flight.pause_under_tooltip["rect"]
+    assert t[2] > t[0] and t[3] > t[1], t
+    apart = t[2] <= b[0] or b[2] <= t[0] or t[3] <= b[1] or b[3] <= t[1]
+    assert apart, f"the tooltip {t} covers the Pause button {b}"
+    assert flight.pause_under_tooltip["shown"], flight.pause_under_tooltip
+
+
 def test_charts_name_their_units_and_read_no_placeholder(flight):
     assert "tracking error E (m) over t (s)" in flight.text
     assert "wire tensions (N) over t (s)" in flight.text

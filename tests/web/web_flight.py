@@ -228,6 +228,20 @@ def fly_and_watch(browser, run):
         obs.label_font_px = 12.0 * LABEL_SCREEN_SCALE  # viser: 12 CSS px at scale 1
         obs.label_width_px = _label_width_px(page, f"UAV {m}", obs.label_font_px)
         obs.fold = _above_the_fold(page)
+        # the slider's value tooltip, shown while its thumb is held, covers not the Pause
+        # button above it (held where it is: the value does not change)
+        _, thumb = slider(page, "Turbulence W20")
+        box = thumb.bounding_box()
+        page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        page.mouse.down()
+        try:
+            tooltip = page.locator(".mantine-Slider-label")
+            tooltip.wait_for(state="visible", timeout=PAGE_S * 1000)
+            obs.tooltip = on_screen(tooltip)
+            obs.pause_under_tooltip = on_screen(
+                page.get_by_role("button", name=re.compile(r"^(Pause|Resume)$")))
+        finally:
+            page.mouse.up()
         obs.charts_text = page.locator(".u-legend").all_inner_texts()
         page.get_by_role("button", name="Resume").click()
         obs.resumed_state = wait_for_text(page, r"mission state: (flying)", CONTROL_S).group(1)
