@@ -11,7 +11,8 @@ Scene tree (names are stable: tests and the browser's scene tree refer to them):
     /given_path                   the given payload trajectory (circle missions)
     /fleet/uav<i>                 UAV i position;  /body its quadrotor mesh (attitude), /label
     /payload                      the payload
-    /wires                        UAV-payload wires, coloured by tension
+    /formation                    a frame at the payload; /wires the UAV-payload wires in it,
+                                  coloured by tension
     /reference                    payload reference path (from the way-points)
     /trail                        payload's actual path
     /waypoints, /waypoint_lines   each UAV's way-point buffer (last N received)
@@ -37,7 +38,12 @@ REFERENCE_RGB = (255, 120, 0)
 TRAIL_RGB = (20, 20, 20)
 PAYLOAD_RGB = (200, 30, 200)
 ZONE_RGB = (220, 50, 50)
-SAFETY_RGB = (255, 150, 30)
+SAFETY_RGB = (150, 20, 20)  # dark red: the zone's own, apart from the orange reference
+POLYTOPE_RGB = (120, 120, 120)
+GOAL_RGB = (40, 170, 60)
+GIVEN_PATH_RGB = (170, 170, 170)
+LABEL_SCREEN_SCALE = 0.8  # "UAV i": 12 CSS px x this, whatever the distance
+LABEL_HEIGHT_M = 1.2  # "UAV i" stands this far above its UAV (its bottom centre)
 
 
 def _ne_to_enu(ne: np.ndarray, down_m: float) -> np.ndarray:
@@ -47,7 +53,7 @@ def _ne_to_enu(ne: np.ndarray, down_m: float) -> np.ndarray:
 
 class FleetScene:
     def __init__(self, server: viser.ViserServer, info: SceneInfo, *,
-                 marker_scale: float = 3.0) -> None:
+                 marker_scale: float = 2.0) -> None:
         self.server = server
         self.info = info
         scene = server.scene
@@ -61,14 +67,21 @@ class FleetScene:
             body = scene.add_mesh_simple(f"/fleet/uav{i}/body", verts, faces,
                                          color=uav_colour(i), flat_shading=True,
                                          scale=marker_scale, cast_shadow=False)
-            scene.add_label(f"/fleet/uav{i}/label", f"UAV {i}", position=(0.0, 0.0, 1.2),
-                            anchor="bottom-center", font_screen_scale=0.8)
+            scene.add_label(f"/fleet/uav{i}/label", f"UAV {i}",
+                            position=(0.0, 0.0, LABEL_HEIGHT_M), anchor="bottom-center",
+                            font_screen_scale=LABEL_SCREEN_SCALE)
             self.uav_nodes.append(node)
             self.uav_bodies.append(body)
         self.payload = scene.add_icosphere("/payload", radius=0.12, color=PAYLOAD_RGB,
                                            subdivisions=2, scale=marker_scale, visible=False)
         dummy = np.zeros((1, 2, 3))
-        self.wires = scene.add_line_segments("/wires", dummy, (0, 0, 0), thickness=3.0,
+        # The wires hang from a frame moved to the payload at every frame: the browser moves a
+        # node in the frame the message arrives (as it moves the UAVs and the payload) but
+        # redraws a changed line a few frames later on a busy machine, and wires drawn in world
+        # coordinates trailed metres behind a moving formation. In the frame, a late redraw
+        # only shows the formation's shape a little late.
+        self.formation = scene.add_frame("/formation", show_axes=False)
+        self.wires = scene.add_line_segments("/formation/wires", dummy, (0, 0, 0), thickness=3.0,
                                              thickness_units="screen", visible=False)
         self.reference = scene.add_line_segments("/reference", dummy, REFERENCE_RGB,
                                                  thickness=3.0, thickness_units="screen",
@@ -79,7 +92,7 @@ class FleetScene:
                                                 thickness=1.5, thickness_units="screen",
                                                 visible=False)
         self.waypoints = scene.add_point_cloud("/waypoints", np.zeros((1, 3)), (0, 0, 0),
-                                               point_size=0.22, point_shape="circle",
+                                               point_size=0.12, point_shape="circle",
                                                visible=False)
         self.active_edges = scene.add_line_segments("/zones/active_edges", dummy, (0, 0, 0),
                                                     thickness=4.0, thickness_units="screen",
@@ -114,17 +127,17 @@ class FleetScene:
                                [z.edge_ends_ne_m(0)[0]])
             poly = _ne_to_enu(corners, -info.altitude_m)
             scene.add_line_segments(f"/zones/{k}/polytope", polyline_segments(poly),
-                                    (120, 120, 120), thickness=1.0, thickness_units="screen")
+                                    POLYTOPE_RGB, thickness=1.0, thickness_units="screen")
         g = _ne_to_enu(info.goal_ne_m, 0.0)[0]
-        scene.add_cylinder("/goal", radius=0.6, height=0.1, color=(40, 170, 60),
+        scene.add_cylinder("/goal", radius=0.6, height=0.1, color=GOAL_RGB,
                            position=tuple(g), cast_shadow=False)
         ring = _ne_to_enu(circle_ne(np.zeros(2), info.goal_radius_m), 0.0)
-        scene.add_line_segments("/goal/ring", polyline_segments(ring), (40, 170, 60),
+        scene.add_line_segments("/goal/ring", polyline_segments(ring), GOAL_RGB,
                                 thickness=2.0, thickness_units="screen")
         scene.add_label("/goal/label", "goal", position=(0.0, 0.0, 0.5), anchor="bottom-center")
         if info.given_path_ne_m is not None:
             path = _ne_to_enu(info.given_path_ne_m, info.payload_down_m(info.given_path_l_m))
-            scene.add_line_segments("/given_path", polyline_segments(path), (170, 170, 170),
+            scene.add_line_segments("/given_path", polyline_segments(path), GIVEN_PATH_RGB,
                                     thickness=1.5, thickness_units="screen")
         self.look_at_enu = _ne_to_enu(centre, -info.altitude_m / 2)[0]
         self.camera_offset_enu = size * np.array([-0.25, -0.75, 0.6])
@@ -149,8 +162,9 @@ class FleetScene:
             self.payload.position = p
             self.payload.visible = True
             if known.any():
-                seg = np.stack([pos_enu[known], np.broadcast_to(p, (known.sum(), 3))], axis=1)
+                seg = np.stack([pos_enu[known] - p, np.zeros((known.sum(), 3))], axis=1)
                 rgb = tension_colours(frame.wire_tension_n[known], self.info.tension_scale_max_n)
+                self.formation.position = p
                 self.wires.points = seg.astype(np.float32)
                 self.wires.colors = np.repeat(rgb[:, None, :], 2, axis=1)
                 self.wires.visible = True
@@ -218,9 +232,12 @@ class FleetScene:
     def summary(self) -> str:
         """What the scene holds now, read back from the scene handles."""
         uavs = sum(1 for n in self.uav_nodes if n.visible)
+        zones = f"{len(self.info.zones)} zones"
+        if uavs == 0 and not self.payload.visible:
+            return f"scene: {zones}; no telemetry from the fleet yet"
         wires = len(self.wires.points) if self.wires.visible else 0
         parts = [f"{uavs} UAVs", "payload" if self.payload.visible else "no payload",
-                 f"{wires} wires", f"{len(self.info.zones)} zones"]
+                 f"{wires} wires", zones]
         return "scene: " + " · ".join(parts)
 
 
