@@ -822,7 +822,11 @@ def warm_up_step_path(world: World, motor_commands: np.ndarray, standin_loops=No
     views, the body-frame velocities, the per-step messages packed and parsed, and the
     stand-in autopilots' loops (``standin_loops``, an InnerLoopBank of M). ``world`` is not
     changed."""
-    world = copy.deepcopy(world)
+    # the atmosphere shared, not copied: its tables are read-only, a copy's are writable, and
+    # numba compiles the step once per such flag (a copy warmed the writable signature and the
+    # flight's first step compiled the read-only one: seconds on a busy host, with every
+    # onboard's state time-out running)
+    world = copy.deepcopy(world, memo={id(world.atmosphere): world.atmosphere})
     world.step(motor_commands, world.config.dt_s)
     s = world.state()
     pos, vel, quat, rate = world.uav_views()

@@ -281,3 +281,29 @@ def test_the_start_gives_up_naming_who_never_became_ready():
     finally:
         link.close()
         peer.close()
+
+
+def test_the_physics_warm_up_compiles_the_signature_the_flight_steps_with():
+    """The warm-up steps a scratch copy of the world; the flight's first step must then find
+    its compiled code (a copied atmosphere had writable tables, the flight's are read-only:
+    numba compiled the step again at t = 0, seconds on a busy host while every onboard's state
+    time-out ran, and the stand-in runs of paper-obstacles died with "physics lost"). In a
+    fresh interpreter: the compiled signatures are per process."""
+    script = """if True:
+        from slungload.mission import load_mission
+        from slungload.processes.physics_node import warm_up_step_path
+        from slungload.runner import make_world
+        from vehicle_sim import dynamics
+        mission = load_mission("paper-obstacles")
+        world = make_world(mission)
+        cmd = world.config.hover_motor_commands()
+        warm_up_step_path(world, cmd)
+        warmed = len(dynamics.advance.signatures)
+        assert world.time_s == 0.0, world.time_s  # the scratch copy stepped, not the world
+        world.step(cmd, mission.inner.dt_s)
+        print(warmed, len(dynamics.advance.signatures))
+    """
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["1", "1"], out.stdout
