@@ -89,6 +89,11 @@ PARAM_TURBULENCE = "TURB_W20"  # physics parameter (system 100): Von Karman W20,
 CMD_TRIGGER_GUST = mavlink.MAV_CMD_USER_1  # to system 100: params 1-3 amplitude NED m/s, 4 length m
 TELEMETRY_HZ = 50.0  # vehicle and payload telemetry to the GCS (an autopilot streams 10-50 Hz)
 PORT_STANDIN_BASE = 14800  # stand-in autopilot of UAV i (inside the physics process)
+# The mission clock (the simulation's in SITL) on the UTC clock an autopilot's GPS keeps: mission
+# time = SYSTEM_TIME.time_unix_usec - this. An onboard maps its autopilot's time_boot_ms (each
+# vehicle's own, since its boot) to the mission clock by its SYSTEM_TIME; SITL's stand-ins keep
+# their GPS time at this + the simulation time.
+MISSION_EPOCH_UNIX_S = 1_700_000_000
 # NAMED_VALUE_FLOAT names (at most 10 characters)
 NAME_TENSION_PREFIX = "tens"  # physics (100.1): "tens<i>", wire i's tension, N
 # physics (100.1): "slack<i>", the time wire i has been slack since the physics' t = 0, s,

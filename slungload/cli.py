@@ -114,6 +114,9 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         if not args.autopilot_standin:
             raise ValueError("--standin-ekf-origins needs --autopilot-standin")
         parse_ekf_offsets(args.standin_ekf_origins, mission.world.n_uavs)  # refused here
+    from slungload.processes.commands import standin_argv, standin_behaviours
+
+    standin_behaviours(args, mission.world.n_uavs)  # a bad stand-in flag refused here
     out = Path(args.out) if args.out else Path("runs") / f"{mission.name}-sitl-{time.strftime('%Y%m%d-%H%M%S')}"
     speed = math.inf if args.lockstep else args.speed
     if args.free_running and math.isinf(speed):
@@ -123,6 +126,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
         metrics = run_sitl(mission, out, speed=speed, free_running=args.free_running,
                            standin=args.autopilot_standin,
                            standin_ekf_origins=args.standin_ekf_origins,
+                           standin_args=standin_argv(args),
                            web_port=None if args.no_web else args.port,
                            port_offset=args.port_offset, launched_unix_s=launched,
                            link_shaping=shaping, signing_key=_sitl_signing_key(args),

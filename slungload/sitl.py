@@ -217,7 +217,7 @@ class StoryTeller:
 
 def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
              free_running: bool = False, standin: str | None = None,
-             standin_ekf_origins: str | None = None,
+             standin_ekf_origins: str | None = None, standin_args: list[str] = (),
              web_port: int | None = None, port_offset: int = 0, log=print,
              launched_unix_s: float | None = None,
              link_shaping: LinkShaping | None = None,
@@ -265,6 +265,8 @@ def run_sitl(mission: Mission, out_dir: Path, *, speed: float = 1.0,
             phys += ["--autopilot-standin", standin]
         if standin_ekf_origins:
             phys += ["--standin-ekf-origins", standin_ekf_origins]
+        if standin:
+            phys += list(standin_args)
         children.append(_spawn("physics", phys, log_dir))
         for i in range(1, mission.world.n_uavs + 1):
             argv = ["onboard", "--id", str(i), *common]

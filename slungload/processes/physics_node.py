@@ -70,6 +70,7 @@ class PhysicsNode:
                  max_time_s: float = 1e9, standin: str | None = None,
                  standin_links: list[transport.Link] | None = None, standin_loops=None,
                  standin_ekf_offsets: list[tuple[float, float, float]] | None = None,
+                 standin_behaviours: list | None = None,
                  altitude_m: float = 10.0, telemetry_hz: float = contract.TELEMETRY_HZ,
                  outer_dt_s: float = 0.5, failsafe: FailsafeParams | None = None,
                  failsafe_loops=None, origin: GeodeticOrigin | None = None,
@@ -130,16 +131,27 @@ class PhysicsNode:
             from slungload.processes.autopilot_standin import StandinAutopilot, standin_flavour
 
             offsets = standin_ekf_offsets or [(0.0, 0.0, 0.0)] * self.m
-            self.standin = [StandinAutopilot(standin_flavour(standin, i + 1), i + 1, offsets[i])
+            behaviours = standin_behaviours or [None] * self.m
+            start_alt = -world.uav_views()[0][:, 2]
+            self.standin = [StandinAutopilot(standin_flavour(standin, i + 1), i + 1, offsets[i],
+                                             behaviours[i], start_altitude_m=float(start_alt[i]),
+                                             step_s=inner_dt_s)
                             for i in range(self.m)]
-            # each one's EKF origin on the map (GPS_GLOBAL_ORIGIN)
-            self._standin_origins = [GeodeticOrigin(*self.origin.to_geodetic(ap.ekf_offset_ned_m))
-                                     for ap in self.standin]
+            from slungload.processes.standin_wire import StandinWire
+
+            # their MAVLink (each link's mav speaks as its system, component 1)
+            self._wires = [StandinWire(ap, link.mav, self.origin)
+                           for ap, link in zip(self.standin, standin_links, strict=True)]
             self.standin_links = standin_links
             self.standin_loops = standin_loops
             self._standin_peer: list[tuple[str, int] | None] = [None] * self.m
-            self._alt_ref = np.full(self.m, altitude_m)
-            self._beats = -1.0
+            self._alt_ref = start_alt.copy()
+            # the simulation time of the newest state each one sent its onboard: in lockstep a
+            # UAV flown by its onboard's setpoints owes the answer to that one
+            self._state_sent_t = np.full(self.m, -1.0)
+            self._paced_at = 0.0  # wall clock of the last step paced at x1 (``_pace``)
+            # the host's clock when each one's pilot switched its mode (--standin-rc-switch)
+            self.rc_switched_wall: list[float | None] = [None] * self.m
 
     # -- messages ---------------------------------------------------------------------------
     def _publish(self) -> None:
@@ -461,7 +473,8 @@ class PhysicsNode:
         self.stats.commands += 1
         if abs(t - self._step_t) < 1e-7:
             self._answered.add(i)
-        if self.in_failsafe[i] and t >= self.world.time_s - 1e-7:
+        newest = self.world.time_s if self.standin is None else self._state_sent_t[i]
+        if self.in_failsafe[i] and t >= newest - 1e-7:
             self.in_failsafe[i] = False  # its onboard answers the current state again
             log(f"UAV {i + 1}: commands again at t = {t:.2f} s; failsafe over")
 
@@ -479,6 +492,10 @@ class PhysicsNode:
                 continue
             self.in_failsafe[i] = True
             self._fs_ever.add(int(i) + 1)  # i may be a numpy index: the stats go to JSON
+            if self.standin is not None:  # out of lockstep only: its autopilot flies it
+                log(f"UAV {i + 1}: {why}; its stand-in autopilot flies it on its own (t = "
+                    f"{self.world.time_s:.2f} s)")
+                continue
             self._fs_alt[i] = -pos[i, 2]
             self._fs_since[i] = self.world.time_s
             self.failsafe_loops.vel_int[i] = 0.0
@@ -492,8 +509,8 @@ class PhysicsNode:
 
     def _failsafe_motors(self) -> None:
         """Motor commands of the UAVs in failsafe (the others keep their onboard's)."""
-        if self.failsafe_loops is None or not self.in_failsafe.any():
-            return
+        if self.failsafe_loops is None or not self.in_failsafe.any() or self.standin is not None:
+            return  # (stand-ins fly their own failsafes: GUID_TIMEOUT, COM_OF_LOSS_T)
         p = self.failsafe_params
         descending = self.in_failsafe & (self.world.time_s - self._fs_since >= p.command_hold_s)
         self._fs_alt[:] = np.where(descending,
@@ -506,75 +523,80 @@ class PhysicsNode:
 
     # -- stand-in autopilots ------------------------------------------------------------------
     def _receive_standin(self) -> None:
+        """What each onboard sends its stand-in, taken and answered (``standin_wire``)."""
         t = self.world.time_s
+        alt = -self.world.uav_views()[0][:, 2]
         for i, link in enumerate(self.standin_links):
-            ap = self.standin[i]
+            wire = self._wires[i]
             for msg, addr, _ in link.poll(0.0):
                 self._standin_peer[i] = addr
-                kind = msg.get_type()
-                if kind == "HEARTBEAT":
-                    continue
-                if getattr(msg, "target_system", ap.system_id) != ap.system_id:
-                    continue
-                if kind == "SET_POSITION_TARGET_LOCAL_NED":
-                    if msg.type_mask in (contract.VELOCITY_TYPE_MASK, contract.VELOCITY_ACCEL_TYPE_MASK):
-                        ts = msg.time_boot_ms * 1e-3
-                        acc = (np.array([msg.afx, msg.afy])
-                               if msg.type_mask == contract.VELOCITY_ACCEL_TYPE_MASK else None)
-                        ap.setpoint(ts, np.array([msg.vx, msg.vy]), msg.vz, acc)
-                        if ts >= self._cmd_time[i]:
-                            self._command_came(i, ts)
-                elif kind == "SET_MODE":
-                    result = ap.set_mode(t, msg.custom_mode)
-                    log(f"UAV {i + 1}: SET_MODE {msg.custom_mode} -> {result}")
-                elif kind == "COMMAND_LONG":
-                    result = ap.command(t, msg)
-                    link.send(link.mav.command_ack_encode(msg.command, result, 0, 0,
-                                                          msg.get_srcSystem(),
-                                                          msg.get_srcComponent()), addr)
-                    if ap.origin_asked:  # REQUEST_MESSAGE GPS_GLOBAL_ORIGIN: the answer
-                        ap.origin_asked = False
-                        link.send(self._standin_origin(link, i, t), addr)
+                out, answered = wire.take(msg, t, float(alt[i]))
+                for reply in out:
+                    link.send(reply, addr)
+                if answered is not None and answered >= self._cmd_time[i]:
+                    self._command_came(i, answered)
 
     def _publish_standin(self, s) -> None:
-        t = s.time_s
-        beat = time.monotonic() - self._beats >= 1.0
-        if beat:
-            self._beats = time.monotonic()
+        """Each stand-in's telemetry to its onboard (``standin_wire``: its streams' rates, its
+        own clock and frame)."""
+        now = time.monotonic()
         for i, link in enumerate(self.standin_links):
             peer = self._standin_peer[i]
             if peer is None:
                 continue
-            ap = self.standin[i]
-            # in its own local frame: from its EKF origin
-            link.queue(contract.local_position(link.mav, t,
-                                               s.uav_position_ned_m[i] - ap.ekf_offset_ned_m,
-                                               s.uav_velocity_ned_m_s[i]), peer)
-            link.queue(contract.attitude_quaternion(link.mav, t, s.uav_quat_wxyz[i],
-                                                s.uav_rate_frd_rad_s[i]), peer)
-            if beat:
-                link.queue(contract.heartbeat(link.mav, mavlink.MAV_TYPE_QUADROTOR,
-                                          ap.autopilot_type, base_mode=ap.base_mode,
-                                          custom_mode=ap.custom_mode_now), peer)
-                if ap.streams_origin:
-                    link.queue(self._standin_origin(link, i, t), peer)
+            wire = self._wires[i]
+            for msg in wire.telemetry(s.time_s, now, s.uav_position_ned_m[i],
+                                      s.uav_velocity_ned_m_s[i], s.uav_quat_wxyz[i],
+                                      s.uav_rate_frd_rad_s[i]):
+                link.queue(msg, peer)
             link.flush()
-
-    def _standin_origin(self, link, i: int, t: float):
-        """Stand-in i's (0-based) GPS_GLOBAL_ORIGIN: its EKF origin on the map."""
-        return vehicle_report.gps_global_origin(link.mav, self._standin_origins[i], t)
+            self._state_sent_t[i] = wire.state_sent_t
 
     def _standin_motors(self) -> None:
-        """The stand-ins' own loops: velocity setpoint (or hold) -> motor commands."""
+        """The stand-ins' logic and their own loops: what each flies -> motor commands."""
         t = self.world.time_s
         v_ref = np.zeros((self.m, 2))
         a_ff = np.zeros((self.m, 2))
-        for i, ap in enumerate(self.standin):
-            v_ref[i], a_ff[i], climb = ap.velocity_command(t)
-            self._alt_ref[i] += climb * self.dt
         pos, vel, quat, rate = self.world.uav_views()
+        for i, ap in enumerate(self.standin):
+            cmd = ap.step(t, self.dt, float(-pos[i, 2]))
+            if ap.rc_switched and self.rc_switched_wall[i] is None:
+                self.rc_switched_wall[i] = time.time()
+                log(f"UAV {i + 1}: its pilot switched it to mode {ap.custom_mode} at t = "
+                    f"{t:.2f} s")
+            v_ref[i], a_ff[i], self._alt_ref[i] = cmd.velocity_ne_m_s, cmd.accel_ne_m_s2, cmd.altitude_m
         self._cmd[:] = self.standin_loops.step(pos, vel, quat, rate, v_ref, a_ff,
                                                self._alt_ref, np.zeros(self.m))
+
+    def _owed(self) -> set[int]:
+        """Lockstep: the UAVs (0-based) whose command for the step waits to be integrated. With
+        stand-ins: before the first step every onboard must have been heard (the clock does not
+        run while they compile); then only those flown by their onboard's setpoints owe the
+        answer to the newest state they were sent (the others fly themselves)."""
+        if self.standin is None:
+            return set(range(self.m)) - self._answered - self._flown_by_failsafe()
+        if self._k == 0 and None in self._standin_peer:
+            return {i for i, peer in enumerate(self._standin_peer) if peer is None}
+        t = self.world.time_s
+        return {i for i, ap in enumerate(self.standin)
+                if ap.flown_by_setpoints(t) and not self.in_failsafe[i]
+                and self._cmd_time[i] < self._state_sent_t[i] - 1e-7}
+
+    def _standins_fly_themselves(self) -> bool:
+        t = self.world.time_s
+        return self.standin is not None and not all(ap.flown_by_setpoints(t)
+                                                    for ap in self.standin)
+
+    def _pace(self) -> None:
+        """Lockstep as fast as possible, a stand-in flying itself (on the ground, taking off,
+        holding): no onboard holds the clock for it, and its onboard's pre-flight runs on the
+        wall clock, so this step waits for the wall clock x 1 (a real autopilot's pace)."""
+        due = self._paced_at + self.dt
+        now = time.perf_counter()
+        if now - due > CATCH_UP_S:
+            due = now
+        self._hold_until(due)
+        self._paced_at = due
 
     # -- the air and the clock, changed while flying (web view, tests) ------------------------
     def _world_control(self, msg, addr) -> None:
@@ -657,7 +679,7 @@ class PhysicsNode:
             self._publish()
             last_send = wait0 = time.monotonic()
             said = False
-            while not self.stopped and len(self._answered | self._flown_by_failsafe()) < self.m:
+            while not self.stopped and (owed := self._owed()):
                 self._receive(min(0.05, self.resend_s))  # a lost state is re-sent on time
                 if time.monotonic() - last_send > self.resend_s:
                     self._publish()
@@ -665,15 +687,12 @@ class PhysicsNode:
                 if (not said and self._k > 0 and time.monotonic() - wait0
                         > self.failsafe_params.heartbeat_timeout_s):
                     said = True  # the clock stands: say for whom
-                    missing = sorted(set(range(self.m)) - self._answered)
                     log(f"lockstep: the clock waits at t = {t:.2f} s for the command of UAV(s) "
-                        f"{[i + 1 for i in missing]} ({time.monotonic() - wait0:.0f} s so far; "
-                        f"dropped after {self.failsafe_params.lockstep_wait_s:g} s)")
-                if (self._k > 0 and self.failsafe_loops is not None
+                        f"{[i + 1 for i in sorted(owed)]} ({time.monotonic() - wait0:.0f} s so "
+                        f"far; dropped after {self.failsafe_params.lockstep_wait_s:g} s)")
+                if (self._k > 0 and (self.failsafe_loops is not None or self.standin)
                         and time.monotonic() - wait0 > self.failsafe_params.lockstep_wait_s):
-                    missing = sorted(set(range(self.m)) - self._answered
-                                     - self._flown_by_failsafe())
-                    self._enter_failsafe(missing, f"no command for t = {t:.2f} s after "
+                    self._enter_failsafe(sorted(owed), f"no command for t = {t:.2f} s after "
                                          f"{self.failsafe_params.lockstep_wait_s:g} s of wall "
                                          "time: dropped from lockstep")
             if self.stopped:
@@ -684,6 +703,10 @@ class PhysicsNode:
                 paused = self._hold_until(throttle.due(self._k, time.perf_counter()))
                 throttle.stood(paused)
                 flight0 += paused
+            if throttle is None and self._standins_fly_themselves():
+                self._pace()
+            else:
+                self._paced_at = time.perf_counter()
             if self.stopped:
                 break
             if self.standin is not None:
@@ -726,7 +749,8 @@ class PhysicsNode:
         # the clock starts when every onboard has answered the initial state
         self._publish()
         last_send = time.monotonic()
-        while not self.stopped and np.any(self._cmd_time < 0):
+        while not self.stopped and (np.any(self._cmd_time < 0) if self.standin is None
+                                    else None in self._standin_peer):
             self._receive(0.05)
             if time.monotonic() - last_send > self.resend_s:
                 self._publish()
@@ -758,7 +782,7 @@ class PhysicsNode:
                                                     int(self._late_run.max()))
             if self.standin is not None:
                 self._standin_motors()
-            if self.failsafe_loops is not None:
+            if self.failsafe_loops is not None and self.standin is None:
                 stale = (self._cmd_time >= 0) & (
                     t - self._cmd_time > self.failsafe_params.command_timeout_s)
                 fresh = np.flatnonzero(stale & ~self.in_failsafe)
