@@ -1,28 +1,31 @@
 """The onboard's link to a real autopilot (ArduPilot Copter or PX4), through pymavlink's
 connection strings: ``udpout:HOST:PORT``, ``udpin:0.0.0.0:PORT``, ``/dev/ttyACM0`` (serial, with
-``--baud``), ``tcp:HOST:PORT``.
+``--baud``), ``tcp:HOST:PORT``. The shell around ``autopilot_session.AutopilotSession`` (the
+pre-flight and the supervision, a pure state machine): it decodes the autopilot's messages
+into the session's events, sends what the session decides, keeps the setpoint stream the
+session asks for, and places the autopilot's local frame in the mission's.
 
 The autopilot's own loops replace our inner loop: the onboard streams the MPC's velocity
-reference as SET_POSITION_TARGET_LOCAL_NED (velocity type mask) on every state update it gets
-(>= 10 Hz: the link asks for LOCAL_POSITION_NED and ATTITUDE_QUATERNION at ``stream_hz``), and
-reads its own state from the autopilot's LOCAL_POSITION_NED.
+reference as SET_POSITION_TARGET_LOCAL_NED (``setpoint``, on every state it gets: the link asks
+for LOCAL_POSITION_NED at 50 Hz) and reads its own state from the autopilot's
+LOCAL_POSITION_NED. Before the flight (PX4's stream before OFFBOARD, its climb) the link keeps
+the stream going on its own timer too (``STREAM_TIMER_S``), whatever the telemetry does.
 
-Pre-flight, as each autopilot expects (the dialect comes from its HEARTBEAT.autopilot):
-- ArduPilot: DO_SET_MODE GUIDED (custom mode 4) -> arm -> NAV_TAKEOFF to the mission altitude;
-  setpoints are re-sent well within its 3 s guided velocity time-out (every update).
-- PX4: stream setpoints for more than 1 s first (PX4 refuses OFFBOARD otherwise), then
-  DO_SET_MODE OFFBOARD (custom main mode 6) -> arm; PX4 leaves OFFBOARD if the stream stops for
-  0.5 s, so the stream never stops.
-A command without its COMMAND_ACK is sent again every ``retry_s``.
+One clock for the fleet: each autopilot stamps its messages with its time since its own boot
+(time_boot_ms: vehicles booted minutes apart). Its SYSTEM_TIME gives its GPS time beside its
+time_boot_ms; the mission clock is GPS time - contract.MISSION_EPOCH_UNIX_S, so every state's
+time_boot_ms is moved by the difference onto the mission clock (``mission_time_s``) before
+the onboard flies on it; the setpoints echo the autopilot's own time_boot_ms of the state they
+answer.
 
 One frame for the fleet: each autopilot's LOCAL_POSITION_NED is relative to its own EKF
 origin (where it had its first GPS fix; real vehicles' origins differ, altitude datum
-included). Before anything else the link asks for GPS_GLOBAL_ORIGIN (REQUEST_MESSAGE, every
-``ORIGIN_RETRY_S``; PX4 also streams it) and waits, saying so, until it has it; then every
-state is moved into the mission's frame: p_mission = p_local + offset, the offset being the EKF
-origin's position in the mission's NED (``GeodeticOrigin.offset_to``, pymap3d). Velocities
-and the velocity setpoints sent need no conversion: the two tangent planes are parallel to
-within (distance between the origins) / (Earth radius), 5e-6 rad for 30 m.
+included). The session waits for GPS_GLOBAL_ORIGIN (asked for every second; PX4 also streams
+it); then every state is moved into the mission's frame: p_mission = p_local + offset, the
+offset being the EKF origin's position in the mission's NED (``GeodeticOrigin.offset_to``,
+pymap3d). Velocities and the velocity setpoints sent need no conversion: the two tangent
+planes are parallel to within (distance between the origins) / (Earth radius), 5e-6 rad for
+30 m.
 """
 
 from __future__ import annotations
@@ -34,160 +37,210 @@ import numpy as np
 from common.geodetic import GeodeticOrigin
 from mavlink_fleet import contract, vehicle_report
 from mavlink_fleet.contract import mavlink
+from slungload.processes.autopilot_session import (
+    Altitude,
+    AutopilotHeartbeat,
+    AutopilotSession,
+    ClockKnown,
+    CommandAck,
+    Dialect,
+    HomeAltitude,
+    LandedState,
+    OriginKnown,
+    Phase,
+    PrearmStatus,
+    SendCommand,
+    SessionParams,
+    StatusText,
+    Stream,
+    TakeBack,
+    Tell,
+)
 
-ARDUPILOT_GUIDED = 4
-PX4_OFFBOARD_MAIN = 6
-PX4_PRESTREAM_S = 1.2  # > 1 s
-ORIGIN_RETRY_S = 1.0  # GPS_GLOBAL_ORIGIN asked again (autopilot's clock) until it comes
-ORIGIN_SAY_S = 10.0  # "waiting for the EKF origin" said again
+STREAM_TIMER_S = 0.1  # before the flight, a setpoint at least this often (PX4 wants >= 2 Hz)
+HEARTBEAT_S = 1.0  # the onboard's HEARTBEAT to its autopilot
+DIALECTS = {mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: Dialect.ARDUPILOT,
+            mavlink.MAV_AUTOPILOT_PX4: Dialect.PX4}
 
 
 class AutopilotLink:
-    """Pre-flight state machine and setpoint streaming for one autopilot (system_id)."""
+    """The session with one autopilot (system ``system_id``, component 1) over ``conn``."""
 
     def __init__(self, conn, system_id: int, *, altitude_m: float, stream_hz: float = 50.0,
                  retry_s: float = 0.5, mission_origin: GeodeticOrigin | None = None,
-                 log=lambda text: None) -> None:
+                 log=lambda text: None, clock=time.monotonic) -> None:
         self.conn = conn  # a pymavlink mavfile (conn.mav.send, conn.recv_msg)
         self.system_id = system_id
         self.altitude_m = altitude_m
-        self.stream_hz = stream_hz
-        self.retry_s = retry_s
-        self.dialect: str | None = None  # "ardupilot" | "px4"
-        self.phase = "wait heartbeat"
-        self.armed = False
-        self.custom_mode = None
-        self._pending: tuple[int, tuple] | None = None
-        self._sent_at = -1e9
-        self._stream_from: float | None = None
-        self._last_beat = -1e9
-        self.acks: list[tuple[int, int]] = []
+        # its state at stream_hz, the rest as the session asks
+        streams = ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, stream_hz),
+                   (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, stream_hz),
+                   *SessionParams(altitude_m).streams_hz[2:])
+        self.session = AutopilotSession(SessionParams(
+            altitude_m=altitude_m, need_origin=mission_origin is not None, streams_hz=streams,
+            retry_s=retry_s))
+        self.clock = clock
+        self.log = log
         # the mission's frame (None: the autopilot's own local frame is used as it is)
         self.mission_origin = mission_origin
         self.ekf_origin: GeodeticOrigin | None = None
         self.offset_ned_m = np.zeros(3)  # the EKF origin in the mission frame, m
-        self.log = log
-        self._origin_asked = self._origin_said = -1e9
+        # mission time - its time_boot_ms (s), from its SYSTEM_TIME; None: not yet known
+        self.boot_offset_s: float | None = None
+        self.told: list[Tell] = []  # for the ground station (the onboard sends them on)
+        self.acks: list[tuple[int, int]] = []
+        self.accel_ok = True  # the autopilot takes a velocity + acceleration setpoint
+        self._beat_at = -1e9
+        self._streamed_at = -1e9
+        self._newest_boot_ms = 0  # time_boot_ms of the newest state (setpoints echo it)
+        self._last_vz = 0.0
+        self._phase_said = self.session.phase
+
+    # -- what it says ---------------------------------------------------------------------------
+    @property
+    def phase(self) -> Phase:
+        return self.session.phase
+
+    @property
+    def dialect(self) -> Dialect | None:
+        return self.session.dialect
 
     @property
     def ready(self) -> bool:
-        return self.phase == "ready"
+        return self.session.ready
+
+    @property
+    def stopped(self) -> bool:
+        return self.session.stopped
+
+    def to_mission(self, local_ned_m: np.ndarray) -> np.ndarray:
+        """A position in the autopilot's local frame -> the mission's (m, (3,))."""
+        return local_ned_m + self.offset_ned_m
+
+    @property
+    def clock_known(self) -> bool:
+        return self.boot_offset_s is not None
+
+    def mission_time_s(self, time_boot_ms: int) -> float:
+        """The mission-clock time of one of the autopilot's time_boot_ms (as it is until its
+        SYSTEM_TIME placed its clock)."""
+        return time_boot_ms * 1e-3 + (self.boot_offset_s or 0.0)
+
+    def _take_clock(self, time_unix_usec: int, time_boot_ms: int) -> bool:
+        """Its SYSTEM_TIME: its boot on the mission clock (GPS time - the mission's epoch);
+        False without a GPS time."""
+        if time_unix_usec <= 0:
+            return False
+        offset = (time_unix_usec * 1e-6 - contract.MISSION_EPOCH_UNIX_S) - time_boot_ms * 1e-3
+        if self.boot_offset_s is None or abs(offset - self.boot_offset_s) > 0.01:
+            self.log(f"autopilot clock: its time_boot_ms 0 is mission time {offset:.3f} s "
+                     f"(booted {-offset:.1f} s before the mission clock's 0)")
+        self.boot_offset_s = offset
+        return True
 
     # -- messages in ----------------------------------------------------------------------------
-    def handle(self, msg, t_s: float) -> None:
-        kind = msg.get_type()
+    def handle(self, msg) -> None:
+        """One message from the autopilot (not its state: ``saw_state``)."""
         if msg.get_srcSystem() != self.system_id:
             return
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == contract.COMP_AUTOPILOT:
-            if self.dialect is None:
-                if msg.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
-                    self.dialect = "ardupilot"
-                elif msg.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-                    self.dialect = "px4"
-                else:
-                    return
-                self._request_streams()
-                self.phase = self._order()[0]
-                self._start_phase()
-            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.custom_mode = msg.custom_mode
-        elif kind == "GPS_GLOBAL_ORIGIN" and msg.get_srcComponent() == contract.COMP_AUTOPILOT:
-            self._take_origin(vehicle_report.parse_gps_global_origin(msg))
-        elif kind == "COMMAND_ACK" and self._pending and msg.command == self._pending[0]:
+        kind = msg.get_type()
+        autopilot = msg.get_srcComponent() == contract.COMP_AUTOPILOT
+        event = None
+        if kind == "HEARTBEAT" and autopilot:
+            event = AutopilotHeartbeat(DIALECTS.get(msg.autopilot),
+                                       bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+                                       int(msg.custom_mode))
+        elif kind == "COMMAND_ACK":
             self.acks.append((msg.command, msg.result))
-            if msg.result == mavlink.MAV_RESULT_ACCEPTED:
-                self._pending = None
-                self._advance()
-            # TEMPORARILY_REJECTED: resent after retry_s
+            event = CommandAck(msg.command, msg.result)
+        elif kind == "STATUSTEXT" and autopilot:
+            text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
+            event = StatusText(int(msg.severity), text.rstrip("\x00"))
+        elif kind == "GPS_GLOBAL_ORIGIN" and autopilot:
+            if self._take_origin(vehicle_report.parse_gps_global_origin(msg)):
+                event = OriginKnown()
+        elif kind == "EXTENDED_SYS_STATE" and autopilot:
+            event = LandedState(int(msg.landed_state))
+        elif kind == "GLOBAL_POSITION_INT" and autopilot:
+            event = HomeAltitude(msg.relative_alt * 1e-3)
+        elif kind == "SYSTEM_TIME" and autopilot:
+            if self._take_clock(int(msg.time_unix_usec), int(msg.time_boot_ms)):
+                event = ClockKnown()
+        elif kind == "SYS_STATUS" and autopilot:
+            bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            event = PrearmStatus(bool(msg.onboard_control_sensors_enabled & bit),
+                                 bool(msg.onboard_control_sensors_health & bit))
+        if event is not None:
+            self._do(self.session.handle(event, self.clock()))
 
-    def _request_streams(self) -> None:
-        interval_us = 1e6 / self.stream_hz
-        for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                       mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION):
-            self.conn.mav.command_long_send(self.system_id, contract.COMP_AUTOPILOT,
-                                            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                            msg_id, interval_us, 0, 0, 0, 0, 0)
+    def saw_state(self, time_boot_ms: int, position_mission_ned_m: np.ndarray) -> None:
+        """The autopilot's newest state (LOCAL_POSITION_NED, moved into the mission's frame)."""
+        self._newest_boot_ms = int(time_boot_ms)
+        self._do(self.session.handle(Altitude(-float(position_mission_ned_m[2])), self.clock()))
 
-    def _command(self, command: int, *params: float) -> None:
-        full = tuple(params) + (0.0,) * (7 - len(params))
-        self._pending = (command, full)
-        self._sent_at = -1e9
-
-    def _order(self) -> list[str]:
-        order = {"ardupilot": ["mode", "arm", "takeoff", "ready"],
-                 "px4": ["prestream", "mode", "arm", "ready"]}[self.dialect]
-        return (["origin"] if self.mission_origin is not None else []) + order
-
-    def _advance(self) -> None:
-        order = self._order()
-        self.phase = order[order.index(self.phase) + 1]
-        self._start_phase()
-
-    def _take_origin(self, origin: GeodeticOrigin | None) -> None:
+    def _take_origin(self, origin: GeodeticOrigin | None) -> bool:
         """The autopilot's EKF origin: its local frame placed in the mission's."""
         if origin is None or self.mission_origin is None:
-            return
+            return False
         offset = self.mission_origin.offset_to(origin)
         if self.ekf_origin is None or np.linalg.norm(offset - self.offset_ned_m) > 0.01:
             self.log(f"autopilot EKF origin {origin.lat_deg:.7f}, {origin.lon_deg:.7f}, "
                      f"{origin.alt_amsl_m:.3f} m: its local frame is at N, E, D = "
                      f"{np.round(offset, 3).tolist()} m in the mission's")
         self.ekf_origin, self.offset_ned_m = origin, offset
-        if self.phase == "origin":
-            self._advance()
+        return True
 
-    def to_mission(self, local_ned_m: np.ndarray) -> np.ndarray:
-        """A position in the autopilot's local frame -> the mission's (m, (3,))."""
-        return local_ned_m + self.offset_ned_m
+    def take_back(self) -> None:
+        """The ground station asks: the pre-flight again after a stop (mode, arm, ...)."""
+        self._do(self.session.handle(TakeBack(), self.clock()))
 
-    def _start_phase(self) -> None:
-        base = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-        if self.phase == "mode":
-            if self.dialect == "ardupilot":
-                self._command(mavlink.MAV_CMD_DO_SET_MODE, base, ARDUPILOT_GUIDED)
-            else:
-                self._command(mavlink.MAV_CMD_DO_SET_MODE, base, PX4_OFFBOARD_MAIN, 0)
-        elif self.phase == "arm":
-            self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        elif self.phase == "takeoff":
-            self._command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"),
-                          float("nan"), self.altitude_m)
-
-    # -- out: every state update ----------------------------------------------------------------
-    def update(self, t_s: float, v_ne_m_s: np.ndarray, vz_m_s: float,
-               accel_ne_m_s2: np.ndarray | None = None) -> None:
-        """Stream the setpoint for this state update (time t_s) and run the pre-flight.
-        Retries run on the autopilot's clock (t_s), so a lockstep pre-flight is repeatable."""
-        now = time.monotonic()
-        if now - self._last_beat >= 1.0:
-            self._last_beat = now
+    # -- out ------------------------------------------------------------------------------------
+    def tick(self) -> None:
+        """The timers: the onboard's heartbeat, the session's retries and deadlines, and the
+        setpoint stream before the flight. Called on every pass of the onboard's loop."""
+        now = self.clock()
+        if now - self._beat_at >= HEARTBEAT_S:
+            self._beat_at = now
             self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                                          mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                          mavlink.MAV_STATE_ACTIVE)
-        if self.dialect is None:
+        self._do(self.session.tick(now))
+        stream = self.session.stream
+        if stream in (Stream.HOLD, Stream.CLIMB) and now - self._streamed_at >= STREAM_TIMER_S:
+            self._send_setpoint(np.zeros(2), self._last_vz if stream is Stream.CLIMB else 0.0,
+                                None)
+
+    def setpoint(self, v_ne_m_s: np.ndarray, vz_m_s: float,
+                 accel_ne_m_s2: np.ndarray | None = None) -> None:
+        """The onboard's setpoint for the newest state, sent as the session's stream says:
+        nothing, a hold, only its climb, or as it is."""
+        stream = self.session.stream
+        if stream is Stream.NONE:
             return
-        v = v_ne_m_s if self.ready else np.zeros(2)
-        vz = vz_m_s if self.ready else 0.0
-        acc = accel_ne_m_s2 if self.ready and accel_ne_m_s2 is not None else np.zeros(2)
-        self.conn.mav.send(contract.velocity_setpoint(self.conn.mav, t_s, self.system_id,
-                                                  contract.COMP_AUTOPILOT, v, vz, acc))
-        if self.phase == "origin":
-            if t_s - self._origin_asked >= ORIGIN_RETRY_S:
-                self._origin_asked = t_s
+        if stream is Stream.HOLD:
+            self._send_setpoint(np.zeros(2), 0.0, None)
+        elif stream is Stream.CLIMB:
+            self._last_vz = vz_m_s
+            self._send_setpoint(np.zeros(2), vz_m_s, None)
+        else:
+            self._send_setpoint(v_ne_m_s, vz_m_s, accel_ne_m_s2 if self.accel_ok else None)
+
+    def _send_setpoint(self, v_ne_m_s: np.ndarray, vz_m_s: float,
+                       accel_ne_m_s2: np.ndarray | None) -> None:
+        self._streamed_at = self.clock()
+        self.conn.mav.send(contract.velocity_setpoint(
+            self.conn.mav, self._newest_boot_ms * 1e-3, self.system_id, contract.COMP_AUTOPILOT,
+            v_ne_m_s, vz_m_s, accel_ne_m_s2))
+
+    def _do(self, actions) -> None:
+        if self.session.phase is not self._phase_said:
+            self._phase_said = self.session.phase
+            self.log(f"autopilot session ({self.session.dialect.value if self.session.dialect else '?'}"
+                     f"): {self._phase_said.value}")
+        for action in actions:
+            if isinstance(action, SendCommand):
                 self.conn.mav.command_long_send(self.system_id, contract.COMP_AUTOPILOT,
-                                                mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                                                mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
-                                                0, 0, 0, 0, 0, 0)
-            if t_s - self._origin_said >= ORIGIN_SAY_S:
-                self._origin_said = t_s
-                self.log("waiting for the autopilot's EKF origin (GPS_GLOBAL_ORIGIN): its "
-                         "local positions cannot be placed in the mission's frame without it")
-        if self.phase == "prestream":
-            self._stream_from = t_s if self._stream_from is None else self._stream_from
-            if t_s - self._stream_from >= PX4_PRESTREAM_S:
-                self._advance()
-        if self._pending and t_s - self._sent_at >= self.retry_s:
-            self._sent_at = t_s
-            command, params = self._pending
-            self.conn.mav.command_long_send(self.system_id, contract.COMP_AUTOPILOT, command, 0,
-                                            *params)
+                                                action.command, 0, *action.params)
+            else:
+                self.log(action.text)
+                self.told.append(action)

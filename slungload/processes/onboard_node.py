@@ -29,7 +29,7 @@ import numpy as np
 
 from common.airframe import VehicleParams
 from common.failsafe_params import FailsafeParams
-from mavlink_fleet import codec, contract, inbound, transport
+from mavlink_fleet import codec, contract, inbound, statustext, transport
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.liveness import Liveness
 from onboard.control_loop import ControlLoop, ControlStep
@@ -85,8 +85,10 @@ class OnboardNode:
         # liveness of the ground station (its HEARTBEAT, its way-points) and of the physics
         # (the state stream), on the wall clock; the GCS-loss failsafe on the flight's clock
         self.failsafe_params = failsafe or FailsafeParams()
+        # (with a real autopilot its state stream stands for the physics': "autopilot")
         self.liveness = Liveness(self.failsafe_params.heartbeat_timeout_s,
-                                 {"physics": self.failsafe_params.state_timeout_s})
+                                 {"physics": self.failsafe_params.state_timeout_s,
+                                  "autopilot": self.failsafe_params.state_timeout_s})
         self.failsafe = GcsLossFailsafe(self.failsafe_params, altitude_m)
         self.physics_lost = False
         self.bad_states = 0  # states refused: not finite, or not a unit quaternion
@@ -97,6 +99,8 @@ class OnboardNode:
         self.waypoint_ahead_s = (2 * mpc.horizon + 2) * mpc.dt_s + WAYPOINT_SLACK_S
         self.fence = fence
         self.refusals = inbound.Refusals()  # messages refused, by reason
+        self._stop_said = False  # the autopilot session's stop told the ground station
+        self._text_id = 0  # of its last long STATUSTEXT (chunked)
 
     @property
     def outer(self) -> OuterLoop:
@@ -133,8 +137,9 @@ class OnboardNode:
         in ``refusals``."""
         kind = msg.get_type()
         if kind == "ODOMETRY":
-            if msg.get_srcSystem() != self.id:
-                return None  # another UAV's state (a shared socket)
+            if msg.get_srcSystem() != self.id or self.autopilot is not None:
+                return None  # another UAV's state (a shared socket); with an autopilot its
+                # own estimate is the state (it has its own clock and frame)
             if not inbound.odometry_from(msg, self.id):
                 self._refuse("ODOMETRY from a source not this UAV's autopilot")
                 return None
@@ -175,7 +180,13 @@ class OnboardNode:
                              "finite", f"from {msg.get_srcSystem()}.{msg.get_srcComponent()}")
                 return None
             result = mavlink.MAV_RESULT_ACCEPTED
-            if cmd.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if (cmd.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and cmd.param1 > 0.5
+                    and self.autopilot is not None and self.autopilot.stopped):
+                # its session ended (a refusal, a disarm, a pilot's switch): the ground station
+                # asks for the vehicle again, and only then is it taken back
+                log(self.id, "the ground station asks for the vehicle again: pre-flight")
+                self.autopilot.take_back()
+            elif cmd.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
                 self.armed = cmd.param1 > 0.5
                 if not self.armed:
                     self.done = True
@@ -246,7 +257,10 @@ class OnboardNode:
             if msg.get_srcSystem() != self.id:
                 continue
             if kind == "LOCAL_POSITION_NED":
-                t = msg.time_boot_ms * 1e-3
+                if msg.get_srcComponent() != contract.COMP_AUTOPILOT:
+                    continue
+                # on the mission's clock, from the autopilot's time since its boot
+                t = self.autopilot.mission_time_s(msg.time_boot_ms)
                 q = self._ap_quat if self._ap_quat is not None else np.array([1.0, 0, 0, 0])
                 # from the autopilot's local frame (its EKF origin) into the mission's
                 p_ned = self.autopilot.to_mission(np.array([msg.x, msg.y, msg.z], dtype=float))
@@ -254,7 +268,10 @@ class OnboardNode:
                 if not (np.isfinite(p_ned).all() and np.isfinite(v_ned).all()):
                     self.bad_states += 1  # an autopilot's NaN never reaches the MPC
                     continue
-                newest = contract.VehicleTruth(t, p_ned, v_ned, q, np.zeros(3))
+                self.liveness.heard("autopilot", time.monotonic())
+                self.autopilot.saw_state(msg.time_boot_ms, p_ned)
+                if self.autopilot.clock_known:  # before: a time on no one else's clock
+                    newest = contract.VehicleTruth(t, p_ned, v_ned, q, np.zeros(3))
             elif kind == "ATTITUDE_QUATERNION":
                 q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
                 if np.isfinite(q).all() and abs(np.dot(q, q) - 1.0) < 1e-3:
@@ -262,8 +279,32 @@ class OnboardNode:
                 else:
                     self.bad_states += 1
             else:
-                self.autopilot.handle(msg, self._last_t)
+                self.autopilot.handle(msg)
         return newest
+
+    def _autopilot_tick(self) -> None:
+        """The autopilot session's timers; what it has to say goes on to the ground station
+        (STATUSTEXT); the moment it stops, the onboard no longer flies the mission and says so
+        at once (HEARTBEAT EMERGENCY: not ready)."""
+        ap = self.autopilot
+        ap.tick()
+        for told in ap.told:
+            self._text_id = self._text_id % 65535 + 1
+            for text_id, seq, data in statustext.chunks(told.text, self._text_id):
+                self.link.queue(self.link.mav.statustext_encode(told.severity, data, text_id,
+                                                                seq), self.gcs)
+        if ap.told:
+            ap.told.clear()
+            self.link.flush()
+        if ap.stopped and not self._stop_said:
+            self._stop_said = True
+            if self.started:
+                log(self.id, f"out of the mission at t = {self._last_t:.2f} s: "
+                    f"{ap.session.reason}")
+            self.started = False  # its vehicle is its autopilot's (or its pilot's) now
+            self._heartbeat(force=True)
+        elif not ap.stopped:
+            self._stop_said = False
 
     @property
     def ready(self) -> bool:
@@ -271,11 +312,13 @@ class OnboardNode:
         (mode, arming, take-off) is done."""
         return self.autopilot is None or self.autopilot.ready
 
-    def _heartbeat(self) -> None:
+    def _heartbeat(self, *, force: bool = False) -> None:
         now = time.monotonic()
-        if now - self._last_beat >= 1.0:
+        if force or now - self._last_beat >= 1.0:
             self._last_beat = now
-            if (self.started and self.failsafe.mode is not FlightMode.MISSION
+            if self.autopilot is not None and self.autopilot.stopped:
+                state = mavlink.MAV_STATE_EMERGENCY  # cannot fly: its autopilot is not ours
+            elif (self.started and self.failsafe.mode is not FlightMode.MISSION
                     and not self.failsafe.commanded):
                 state = mavlink.MAV_STATE_CRITICAL  # flying its failsafe
             elif self.started:
@@ -304,14 +347,17 @@ class OnboardNode:
             # after the socket is read: a process that was itself held up (a busy host) must
             # not take the datagrams waiting for it as silence
             self._supervise()
+            if self.autopilot is not None:
+                self._autopilot_tick()
             if s is not None:
                 pending = s
             if pending is None:
                 continue
             if not self.started:
-                if self.autopilot is not None:  # pre-flight runs on the autopilot's clock
+                if self.autopilot is not None:  # before the mission: hold at its altitude
                     self._last_t = pending.time_s
-                    self.autopilot.update(pending.time_s, np.zeros(2), 0.0)
+                    self._last_pos = pending.position_ned_m
+                    self.autopilot.setpoint(np.zeros(2), -self._climb_m_s(pending))
                 pending = None
                 continue
             self._step(pending)
@@ -322,7 +368,7 @@ class OnboardNode:
         if t <= self._last_t + 1e-9 and self._stepped:  # a re-sent state: repeat the answer,
             if abs(t - self._last_t) < 1e-9:  # never re-run the step
                 if self.autopilot is not None:
-                    self.autopilot.update(t, *self._last_setpoint)
+                    self.autopilot.setpoint(*self._last_setpoint)
                 elif self._last_cmd is not None:
                     self.link.send(contract.actuators(self.link.mav, t, self._last_cmd),
                                    self.physics)
@@ -377,11 +423,15 @@ class OnboardNode:
     def _setpoint(self, t: float, s: contract.VehicleTruth, v_ref: np.ndarray,
                   acc: np.ndarray) -> None:
         """The autopilot's loops fly the velocity reference; the climb rate holds altitude."""
-        alt_err = self.altitude_m + s.position_ned_m[2]
-        climb = float(np.clip(self.alt_gain_1_s * alt_err, -self.max_climb_m_s,
-                              self.max_climb_m_s))
-        self._last_setpoint = (v_ref.copy(), -climb, acc.copy())
-        self.autopilot.update(t, *self._last_setpoint)
+        self._last_setpoint = (v_ref.copy(), -self._climb_m_s(s), acc.copy())
+        self.autopilot.setpoint(*self._last_setpoint)
+
+    def _climb_m_s(self, s: contract.VehicleTruth) -> float:
+        """The climb rate (m/s, up) that holds the altitude reference (the mission's, or the
+        failsafe's), within the climb limit."""
+        alt_err = float(self.control.altitude_m[0]) + s.position_ned_m[2]
+        return float(np.clip(self.alt_gain_1_s * alt_err, -self.max_climb_m_s,
+                             self.max_climb_m_s))
 
     # -- failsafes ----------------------------------------------------------------------------
     def _supervise(self) -> None:
@@ -392,8 +442,9 @@ class OnboardNode:
             return
         self._supervised_at = now
         for change in self.liveness.changes(now):
-            if change.peer == "physics" and change.lost:
-                log(self.id, f"physics lost: no state for {change.silent_s:.1f} s; exiting")
+            if change.peer in ("physics", "autopilot") and change.lost:
+                log(self.id, f"{change.peer} lost: no state for {change.silent_s:.1f} s; "
+                    "exiting")
                 self.physics_lost = True
                 self.done = True
             elif change.peer == "gcs" and change.lost:

@@ -16,7 +16,8 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from common.geodetic import GeodeticOrigin  # noqa: E402
 from mavlink_fleet import contract, vehicle_report  # noqa: E402
-from slungload.processes.autopilot_link import ORIGIN_RETRY_S, AutopilotLink  # noqa: E402
+from slungload.processes.autopilot_link import AutopilotLink  # noqa: E402
+from slungload.processes.autopilot_session import Phase, SessionParams  # noqa: E402
 
 
 class _Wire:
@@ -51,39 +52,60 @@ MISSION = GeodeticOrigin()  # the default mission origin
 EKF_NED = np.array([30.0, -12.0, -7.0])  # the autopilot's EKF origin, in the mission's NED
 
 
+def _streams_acked(link, conn, t: float) -> float:
+    """Answer the link's stream requests (ACCEPTED) until it asks for no more; returns the
+    clock."""
+    for _ in range(100):
+        link.tick()
+        cmds = [m for m in conn.wire.messages() if m.get_type() == "COMMAND_LONG"
+                and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+        if not cmds:
+            return t
+        link.handle(_from_autopilot(mavlink.MAVLink_command_ack_message(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_ACCEPTED)))
+    raise AssertionError("the stream requests never ended")
+
+
 @pytest.mark.parametrize("flavour", [mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink.MAV_AUTOPILOT_PX4])
 def test_the_link_waits_for_the_ekf_origin_then_flies_in_the_mission_frame(flavour):
     said: list[str] = []
     conn = _Conn()
-    link = AutopilotLink(conn, 1, altitude_m=10.0, mission_origin=MISSION, log=said.append)
+    clock = [0.0]
+    link = AutopilotLink(conn, 1, altitude_m=10.0, mission_origin=MISSION, log=said.append,
+                         clock=lambda: clock[0])
     link.handle(_from_autopilot(mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_QUADROTOR, flavour, 0, 0, mavlink.MAV_STATE_STANDBY, 3)), 0.0)
-    assert link.phase == "origin"
-    # without an origin: it asks again every ORIGIN_RETRY_S, says why it waits, never arms
+        mavlink.MAV_TYPE_QUADROTOR, flavour, 0, 0, mavlink.MAV_STATE_STANDBY, 3)))
+    assert link.phase is Phase.STREAMS
+    _streams_acked(link, conn, 0.0)
+    assert link.phase is Phase.ORIGIN
+    # without an origin: it asks again every origin_retry_s, says why it waits, never arms
     t, asks = 0.0, 0
     while t < 30.0:
-        link.update(t, np.zeros(2), 0.0)
+        clock[0] = t
+        link.tick()
         for msg in conn.wire.messages():
-            if msg.get_type() == "COMMAND_LONG":  # the streams it wants, and the origin: no mode
-                assert msg.command in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                       mavlink.MAV_CMD_REQUEST_MESSAGE), msg
-                if msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-                    assert msg.param1 == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
-                    asks += 1
+            if msg.get_type() == "COMMAND_LONG":  # the origin, nothing else: no mode, no arm
+                assert msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE, msg
+                assert msg.param1 == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+                asks += 1
+            assert msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED"
         t += 0.02
-    assert link.phase == "origin" and not link.ready
-    assert asks == pytest.approx(30.0 / ORIGIN_RETRY_S, abs=1)
+    assert link.phase is Phase.ORIGIN and not link.ready
+    assert asks == pytest.approx(30.0 / SessionParams(10.0).origin_retry_s, abs=1)
     assert any("waiting for the autopilot's EKF origin" in s for s in said)
     # a bad origin (latitude 95 deg) is ignored; the real one places the local frame
     bad = mavlink.MAVLink_gps_global_origin_message(950_000_000, 0, 0, 0)
-    link.handle(_from_autopilot(bad), t)
-    assert link.phase == "origin"
+    link.handle(_from_autopilot(bad))
+    link.tick()
+    assert link.phase is Phase.ORIGIN
     ekf = GeodeticOrigin(*MISSION.to_geodetic(EKF_NED))
     # the same origin from another component of the vehicle (a camera, a companion): not its EKF
-    link.handle(_from_autopilot(vehicle_report.gps_global_origin(conn.mav, ekf, t), 100), t)
-    assert link.phase == "origin"
-    link.handle(_from_autopilot(vehicle_report.gps_global_origin(conn.mav, ekf, t)), t)
-    assert link.phase != "origin"
+    link.handle(_from_autopilot(vehicle_report.gps_global_origin(conn.mav, ekf, t), 100))
+    link.tick()
+    assert link.phase is Phase.ORIGIN
+    link.handle(_from_autopilot(vehicle_report.gps_global_origin(conn.mav, ekf, t)))
+    link.tick()
+    assert link.phase is not Phase.ORIGIN
     # its local position -> the mission's: p + the EKF origin's place (to the 1e-7 deg steps)
     local = np.array([1.5, 2.0, -3.0])
     assert np.allclose(link.to_mission(local), local + EKF_NED, atol=0.01)
@@ -91,8 +113,10 @@ def test_the_link_waits_for_the_ekf_origin_then_flies_in_the_mission_frame(flavo
 
 
 def test_without_a_mission_origin_the_local_frame_is_the_mission_frame():
-    link = AutopilotLink(_Conn(), 1, altitude_m=10.0)
+    conn = _Conn()
+    link = AutopilotLink(conn, 1, altitude_m=10.0, clock=lambda: 0.0)
     link.handle(_from_autopilot(mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 3, 3)), 0.0)
-    assert link.phase == "prestream"
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 3, 3)))
+    _streams_acked(link, conn, 0.0)
+    assert link.phase is Phase.CLOCK  # its clock next (SYSTEM_TIME), no frame to wait for
     assert np.array_equal(link.to_mission(np.array([1.0, 2.0, 3.0])), [1.0, 2.0, 3.0])
