@@ -17,6 +17,8 @@ the replay read events, never message fields.
                                     NAMED_VALUE_FLOAT "mpc_stat"         MpcStatusReport
                                     NAMED_VALUE_FLOAT "mpc_ms"           MpcSolveTime
                                     DEBUG_FLOAT_ARRAY "mpc_nom"          MpcPrediction
+                                    STATUSTEXT (its autopilot's refusals OnboardText
+                                    and what ended its session)
     gcs         250.190             HEARTBEAT (MAV_TYPE_GCS)             Heartbeat
                                     SET_POSITION_TARGET_LOCAL_NED        WaypointSent
                                     (way-point mask, to i.191)
@@ -187,6 +189,18 @@ class MissionStatus:
 
 
 @dataclass(frozen=True, slots=True)
+class OnboardText:
+    """A line of onboard ``uav`` (i.191 STATUSTEXT): its autopilot's words it relays ("autopilot:
+    PreArm: ..."), and why its session with the autopilot stopped ("stopped: ...")."""
+
+    uav: int
+    severity: int
+    text: str  # this STATUSTEXT's: a chunk of a longer one when text_id is not 0
+    text_id: int = 0  # MAVLink 2's chunks of a long text (mavlink_fleet.statustext)
+    chunk_seq: int = 0
+
+
+@dataclass(frozen=True, slots=True)
 class ParamValue:
     """A parameter of the physics (100.1 PARAM_VALUE), one the contract names, in its range."""
 
@@ -196,7 +210,7 @@ class ParamValue:
 
 Event = (Heartbeat | CommandAck | PayloadPosition | VehiclePosition | VehicleAttitude
          | WireTension | WireSlackTime | Turbulence | LateCommands | MpcStatusReport | MpcSolveTime
-         | MpcPrediction | WaypointSent | MissionStatus | ParamValue)
+         | MpcPrediction | WaypointSent | MissionStatus | OnboardText | ParamValue)
 
 # the physics' parameters the contract names: allowed range of each
 _PARAM_RANGES = {contract.PARAM_TURBULENCE: (0.0, math.inf)}
@@ -394,9 +408,20 @@ def _set_position_target(msg, system: int, component: int, n_uavs: int):
     return WaypointSent(target, t_ms, ne)
 
 
-def _statustext(msg, system: int, component: int, n_uavs: int) -> MissionStatus | None:
+def _statustext(msg, system: int, component: int,
+                n_uavs: int) -> MissionStatus | OnboardText | None:
     text = _text(getattr(msg, "text", None))
-    if not _is_gcs(system, component) or text is None:
+    if text is None:
+        return None
+    uav = _uav(system, component, contract.COMP_ONBOARD, n_uavs)
+    if uav is not None:
+        severity = _uint(getattr(msg, "severity", None), 8)
+        text_id = _uint(getattr(msg, "id", 0), 16)
+        seq = _uint(getattr(msg, "chunk_seq", 0), 8)
+        if severity is None or severity > 7 or text_id is None or seq is None:
+            return None
+        return OnboardText(uav, severity, text, text_id, seq)
+    if not _is_gcs(system, component):
         return None
     parsed = parse_mission_status(text)
     return None if parsed is None else MissionStatus(*parsed)

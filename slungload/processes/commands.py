@@ -17,7 +17,13 @@ from mavlink_fleet import contract, inbound, signing, transport
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.link_shaper import PAIRS, LinkShaper, LinkShaping, PeerRoles
 from slungload import atomic_file
-from slungload.processes.autopilot_standin import STANDIN_FLAVOURS, parse_ekf_offsets
+from slungload.processes.autopilot_standin import (
+    STANDIN_FLAVOURS,
+    StandinBehaviour,
+    parse_ekf_offsets,
+    parse_per_uav,
+    parse_rc_switches,
+)
 
 
 def _stop_on_sigterm() -> None:
@@ -78,7 +84,9 @@ def positive_speed(text: str) -> float:
 
 
 def add_standin_arguments(p) -> None:
-    """The stand-in autopilots' flags, the same on ``slungload sitl`` and ``physics``."""
+    """The stand-in autopilots' flags, the same on ``slungload sitl`` and ``physics``
+    (``autopilot_standin.StandinBehaviour``: each a firmware behaviour, firmware-like by
+    default)."""
     p.add_argument("--autopilot-standin", choices=STANDIN_FLAVOURS,
                    help="fly each UAV through a stand-in autopilot answering like this one "
                         "(mixed: odd UAVs ArduPilot, even PX4)")
@@ -86,6 +94,71 @@ def add_standin_arguments(p) -> None:
                    help="each stand-in's EKF origin, metres from the mission's origin (one for "
                         "all, or one per UAV; default: the mission's origin): their local "
                         "frames differ by these")
+    g = p.add_argument_group("stand-in behaviours", "firmware-like by default: landed and "
+                             "disarmed, pre-arm checks failing for 5 s, take-off, auto-disarm")
+    g.add_argument("--standin-airborne", action="store_true",
+                   help="start hovering at the mission altitude, armed, in the hold mode "
+                        "(default: landed on a pad --standin-takeoff-m below, disarmed)")
+    g.add_argument("--standin-takeoff-m", type=float, default=StandinBehaviour.takeoff_m,
+                   metavar="M", help="how far below the mission altitude the pads are "
+                                     f"(default {StandinBehaviour.takeoff_m:g})")
+    g.add_argument("--standin-prearm-fail-s", default=str(StandinBehaviour.prearm_fail_s),
+                   metavar="S[,S...]", help="the pre-arm checks fail this long after boot (one "
+                   f"for all, or one per UAV; default {StandinBehaviour.prearm_fail_s:g})")
+    g.add_argument("--standin-arm-check", metavar="TEXT",
+                   help="an arm-time check that fails although the pre-arm checks pass: every "
+                        "ARM is refused with \"Arm: TEXT\" (ArduPilot FAILED, PX4 "
+                        "TEMPORARILY_REJECTED)")
+    g.add_argument("--standin-origin-after-s", type=float,
+                   default=StandinBehaviour.origin_after_s, metavar="S",
+                   help="no EKF origin (no local position) before this "
+                        f"(default {StandinBehaviour.origin_after_s:g})")
+    g.add_argument("--standin-boot-s", default="0", metavar="S[,S...]",
+                   help="each stand-in's clock at the simulation's 0 (time_boot_ms; one for "
+                        "all, or one per UAV; default 0)")
+    g.add_argument("--standin-disarm-delay-s", type=float,
+                   default=StandinBehaviour.disarm_delay_s, metavar="S",
+                   help="auto-disarm after this long armed on the ground (DISARM_DELAY, "
+                        f"COM_DISARM_PRFLT; 0: never; default {StandinBehaviour.disarm_delay_s:g})")
+    g.add_argument("--standin-rc-switch", action="append", default=[], metavar="UAV@S",
+                   help="a pilot's RC mode switch on UAV S s (simulation time) after its "
+                        "onboard's setpoints first fly it (ArduPilot to LOITER, PX4 to POSCTL); "
+                        "repeatable")
+    g.add_argument("--standin-old-mask", action="store_true",
+                   help="ArduCopter 4.0's setpoint handling: a velocity + acceleration mask "
+                        "stops the vehicle")
+
+
+def standin_argv(args) -> list[str]:
+    """The stand-in flags of ``args`` as the physics process takes them (``sitl`` passes them
+    on)."""
+    out = ["--standin-takeoff-m", repr(args.standin_takeoff_m),
+           "--standin-prearm-fail-s", args.standin_prearm_fail_s,
+           "--standin-origin-after-s", repr(args.standin_origin_after_s),
+           "--standin-boot-s", args.standin_boot_s,
+           "--standin-disarm-delay-s", repr(args.standin_disarm_delay_s)]
+    out += ["--standin-airborne"] * args.standin_airborne
+    out += ["--standin-old-mask"] * args.standin_old_mask
+    out += ["--standin-arm-check", args.standin_arm_check] if args.standin_arm_check else []
+    for item in args.standin_rc_switch:
+        out += ["--standin-rc-switch", item]
+    return out
+
+
+def standin_behaviours(args, n_uavs: int) -> list[StandinBehaviour]:
+    """Each UAV's stand-in behaviour from the flags (ValueError naming a bad one)."""
+    prearm = parse_per_uav(args.standin_prearm_fail_s, n_uavs, "--standin-prearm-fail-s", 0.0,
+                           1e6)
+    boot = parse_per_uav(args.standin_boot_s, n_uavs, "--standin-boot-s", 0.0, 3.9e6)
+    switches = parse_rc_switches(args.standin_rc_switch, n_uavs)
+    return [StandinBehaviour(start_landed=not args.standin_airborne,
+                             takeoff_m=args.standin_takeoff_m, prearm_fail_s=prearm[i],
+                             arm_check_text=args.standin_arm_check,
+                             origin_after_s=args.standin_origin_after_s, boot_s=boot[i],
+                             disarm_delay_s=args.standin_disarm_delay_s,
+                             rc_switch_after_s=switches.get(i + 1),
+                             old_mask_handling=args.standin_old_mask)
+            for i in range(n_uavs)]
 
 
 def add_link_shaping_arguments(p) -> None:
@@ -209,8 +282,13 @@ def main_physics(args) -> int:
         # answer would otherwise cost the default 0.2 s a time)
         added_ms = shaper.shaping.latency_ms + shaper.shaping.jitter_ms
         resend["resend_s"] = 0.01 + 2e-3 * added_ms
-    standin_links = loops = None
+    standin_links = loops = behaviours = None
+    world_mission = mission
     if args.autopilot_standin:
+        behaviours = standin_behaviours(args, mission.world.n_uavs)
+        if behaviours[0].start_landed:  # the stand-ins' pads: the world starts there
+            world_mission = dataclasses.replace(mission, flight=dataclasses.replace(
+                mission.flight, altitude_m=mission.flight.altitude_m - behaviours[0].takeoff_m))
         from onboard.inner_loop import InnerLoopBank
 
         # the stand-in autopilots' own loops: velocity and attitude control of every UAV
@@ -230,7 +308,7 @@ def main_physics(args) -> int:
     speed = math.inf if args.lockstep else args.speed
     if args.free_running and math.isinf(speed):
         raise ValueError("--free-running needs a finite --speed (it steps by the wall clock)")
-    node = PhysicsNode(make_world(mission), link, onboard_addrs=onboard, gcs_addr=gcs,
+    node = PhysicsNode(make_world(world_mission), link, onboard_addrs=onboard, gcs_addr=gcs,
                        inner_dt_s=mission.inner.dt_s, lockstep=not args.free_running,
                        speed=speed,
                        max_time_s=mission.physics_time_limit_s,
@@ -238,6 +316,7 @@ def main_physics(args) -> int:
                        standin_ekf_offsets=(None if args.standin_ekf_origins is None else
                                             parse_ekf_offsets(args.standin_ekf_origins,
                                                               mission.world.n_uavs)),
+                       standin_behaviours=behaviours,
                        standin_loops=loops, altitude_m=mission.flight.altitude_m,
                        telemetry_hz=args.telemetry_hz, outer_dt_s=mission.mpc.dt_s,
                        failsafe=mission.failsafe, failsafe_loops=failsafe_loops,
@@ -280,9 +359,16 @@ def main_physics(args) -> int:
                "standin_signing": (None if standin_signing is None
                                    else dataclasses.asdict(standin_signing))}
         if node.standin is not None:
-            doc["standin"] = [{"flavour": ap.flavour, "custom_mode": ap.custom_mode_now,
-                               "armed": ap.s.armed, "setpoints": ap.setpoints,
-                               "mode_changes": ap.mode_changes} for ap in node.standin]
+            doc["standin"] = [{"flavour": ap.flavour.value, "custom_mode": ap.custom_mode_now,
+                               "armed": ap.armed, "landed": ap.landed,
+                               "rc_switched": ap.rc_switched,
+                               "rc_switched_wall_unix_s": node.rc_switched_wall[i],
+                               **{k: v for k, v in dataclasses.asdict(ap.counts).items()
+                                  if k != "commands"},
+                               "last_setpoint_s": (None if math.isinf(ap.counts.last_setpoint_s)
+                                                   else ap.counts.last_setpoint_s),
+                               "commands": {str(k): n for k, n in ap.counts.commands.items()}}
+                              for i, ap in enumerate(node.standin)]
         atomic_file.write_text(Path(args.stats), json.dumps(doc))
     return 0
 
@@ -389,7 +475,7 @@ def waypoint_fence(mission) -> inbound.Fence:
 
 def main_gcs(args) -> int:
     from slungload.event_log import EventLog
-    from slungload.processes.gcs_node import FirstHalf, GroundStation, log
+    from slungload.processes.gcs_node import FirstHalf, GroundStation, MissionNotStarted, log
     from slungload.run_folder import BetaPathsAhead, write_run
 
     _stop_on_sigterm()
@@ -428,6 +514,16 @@ def main_gcs(args) -> int:
         else:
             gs.start()
         gs.fly()
+    except MissionNotStarted as why:
+        # said at the ground station and to its viewers; nothing was flown, no run folder
+        log(f"the mission did not start: {why}")
+        events.write("mission_over", sim_s=gs.sim_time_s or None, completed=False,
+                     reason=f"not started: {why}", t_s=0.0)
+        gs.final_state, gs.final_reason, gs.over = "failed", f"not started: {why}", True
+        gs._status(force=True)
+        link.close()
+        events.close()
+        return 4
     except KeyboardInterrupt:
         interrupted = not gs.over  # over: the mission had ended, the disarm was cut short
         log("interrupted: writing what was flown")

@@ -26,7 +26,7 @@ from common.mpc_status import MpcStatus
 from groundstation.metrics import RunMetrics, Zone, evaluate
 from groundstation.run_series import OuterRecorder, RunSeries
 from groundstation.slack_time import REPORTED, SlackCount, count_slack
-from mavlink_fleet import contract, events, inbound, transport, vehicle_report
+from mavlink_fleet import contract, events, inbound, statustext, transport, vehicle_report
 from mavlink_fleet.contract import mavlink
 from mavlink_fleet.liveness import Liveness
 from slungload.event_log import EventLog, names_text
@@ -51,7 +51,16 @@ BEFORE_START_SAMPLES = 2000  # payload samples kept from before the start (~10 s
 PHYSICS = "physics"
 STATE_NAMES = {mavlink.MAV_STATE_BOOT: "boot", mavlink.MAV_STATE_STANDBY: "standby",
                mavlink.MAV_STATE_ACTIVE: "active",
-               mavlink.MAV_STATE_CRITICAL: "critical"}  # an onboard flying its failsafe
+               mavlink.MAV_STATE_CRITICAL: "critical",  # an onboard flying its failsafe
+               # an onboard whose autopilot is not its own (a refusal in its pre-flight, a
+               # disarm, a pilot's mode switch): it flies nothing until asked again
+               mavlink.MAV_STATE_EMERGENCY: "stopped"}
+STOPPED = "stopped"
+
+
+class MissionNotStarted(RuntimeError):
+    """The mission cannot start: an onboard's autopilot ended its pre-flight (the reason, as
+    the onboard said it: the autopilot's own words)."""
 
 
 class FleetRecorder:
@@ -240,6 +249,8 @@ class GroundStation:
         self.telemetry_window = inbound.StampWindow(mission.physics_time_limit_s)
         self.telemetry_gate = inbound.TelemetryGate()
         self.refusals = inbound.Refusals()  # messages refused, by reason
+        self.onboard_said: dict[int, str] = {}  # why each onboard stopped (its STATUSTEXT)
+        self._onboard_texts = statustext.Reassembly()
         self.end_ms: int | None = None  # simulation time (ms) of the mission's last instant
         self.slack_counted: SlackCount | None = None  # by ``metrics``
 
@@ -424,6 +435,8 @@ class GroundStation:
                 self._process_state(f"onboard {beat.system}", beat.system_status)
                 if beat.ready:
                     self.ready.add(beat.system)
+                if beat.system_status == mavlink.MAV_STATE_EMERGENCY:
+                    self._onboard_stopped(beat.system)
                 if (self.flying and not self.over and beat.system in self.started
                         and beat.system_status in (mavlink.MAV_STATE_BOOT,
                                                    mavlink.MAV_STATE_STANDBY)):
@@ -434,6 +447,15 @@ class GroundStation:
                                       process=f"onboard {beat.system}")
                     log(f"onboard {beat.system} restarted: re-sending its window, ARM and "
                         "MISSION_START")
+            case events.OnboardText(uav=i) as line:
+                text = self._onboard_texts.take(i, line.text_id, line.chunk_seq, line.text)
+                if text is None:
+                    return  # a chunk of a longer one
+                log(f"onboard {i}: {text}")
+                self.events.write("onboard_text", sim_s=self.sim_time_s or None,
+                                  process=f"onboard {i}", text=text)
+                if text.startswith("stopped: "):
+                    self.onboard_said[i] = text.removeprefix("stopped: ")
             case events.Heartbeat(system=contract.SYS_PAYLOAD) as beat:
                 self.physics_addr = self._last_addr  # where the vehicles' autopilots are
                 self._process_state(PHYSICS, beat.system_status)
@@ -458,6 +480,15 @@ class GroundStation:
                     self._land_acked.add(ack.system)
                 elif ack.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE and self.paused:
                     self._pause_acked.add(ack.system)
+
+    def _onboard_stopped(self, i: int) -> None:
+        """Onboard i says its autopilot is not its own any more: a flying fleet holds (the
+        others hold where they are, DO_PAUSE_CONTINUE) until it is back; before the start the
+        mission does not start."""
+        why = self.onboard_said.get(i, "its autopilot is not under its control")
+        if self.flying and not self.over and i in self.started:
+            self._pause(f"onboard {i} stopped: {why}")
+        self.ready.discard(i)
 
     def _process_state(self, name: str, status: int) -> None:
         state = STATE_NAMES.get(status, f"status {status}")
@@ -689,7 +720,8 @@ class GroundStation:
         whole = (len(self.started) == self.m and not self.rejoining and not self.user_hold
                  and self.sim_time_s >= self._brake_until_s
                  and not any(self.liveness.is_lost(f"onboard {i}")
-                             or self.process_state.get(f"onboard {i}") in ("boot", "standby")
+                             or self.process_state.get(f"onboard {i}") in ("boot", "standby",
+                                                                            STOPPED)
                              for i in range(1, self.m + 1)))
         now = time.monotonic()
         if not whole:
@@ -793,6 +825,14 @@ class GroundStation:
                     f"(fleet ready: {len(self.ready)}/{self.m})")
             self._pump(0.1)
             self._status()
+            stopped = [i for i in range(1, self.m + 1)
+                       if self.process_state.get(f"onboard {i}") == STOPPED]
+            # an autopilot refused an onboard's pre-flight: no mission without it (said once
+            # every onboard is ready or stopped: the reasons of all of them)
+            if stopped and all(i in self.ready or i in stopped for i in range(1, self.m + 1)):
+                raise MissionNotStarted("; ".join(
+                    f"onboard {i} cannot fly: {self.onboard_said.get(i, 'its pre-flight stopped')}"
+                    for i in stopped))
             if time.monotonic() > t_end:
                 never = [n for n in missing if n not in self.process_state]
                 raise TimeoutError(
