@@ -187,12 +187,22 @@ VELOCITY_TYPE_MASK = (
     | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 )
 
-# velocity with acceleration feed-forward (ArduPilot GUIDED and PX4 OFFBOARD accept both)
+# velocity with acceleration feed-forward (ArduPilot GUIDED from 4.1 and PX4 OFFBOARD take it;
+# ArduCopter 4.0 stops on it: "input is not valid")
 VELOCITY_ACCEL_TYPE_MASK = (
     mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 )
+# ... each with the yaw commanded (a heading held): with the yaw ignored ArduPilot turns the nose
+# to the direction of travel (WP_YAW_BEHAVIOR), PX4 leaves it as it is
+VELOCITY_YAW_TYPE_MASK = VELOCITY_TYPE_MASK & ~mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+VELOCITY_ACCEL_YAW_TYPE_MASK = (VELOCITY_ACCEL_TYPE_MASK
+                                & ~mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+VELOCITY_MASKS = (VELOCITY_TYPE_MASK, VELOCITY_ACCEL_TYPE_MASK, VELOCITY_YAW_TYPE_MASK,
+                  VELOCITY_ACCEL_YAW_TYPE_MASK)
+ACCEL_MASKS = (VELOCITY_ACCEL_TYPE_MASK, VELOCITY_ACCEL_YAW_TYPE_MASK)
+YAW_MASKS = (VELOCITY_YAW_TYPE_MASK, VELOCITY_ACCEL_YAW_TYPE_MASK)
 
 NAN21 = [math.nan] * 21
 
@@ -302,15 +312,19 @@ def waypoint(mav, time_s: float, target_system: int, ne_m: np.ndarray,
 
 def velocity_setpoint(mav, time_s: float, target_system: int, target_component: int,
                       v_ne_m_s: np.ndarray, vz_m_s: float,
-                      accel_ne_m_s2: np.ndarray | None = None) -> mavlink.MAVLink_message:
-    """A velocity setpoint (NED), with the acceleration feed-forward when given, for a real
-    autopilot's own velocity loop."""
-    mask = VELOCITY_TYPE_MASK if accel_ne_m_s2 is None else VELOCITY_ACCEL_TYPE_MASK
+                      accel_ne_m_s2: np.ndarray | None = None,
+                      yaw_rad: float | None = None) -> mavlink.MAVLink_message:
+    """A velocity setpoint (NED) for a real autopilot's own velocity loop: the velocity-only
+    mask, with the acceleration feed-forward when given, with a heading to hold when given."""
+    if accel_ne_m_s2 is None:
+        mask = VELOCITY_TYPE_MASK if yaw_rad is None else VELOCITY_YAW_TYPE_MASK
+    else:
+        mask = VELOCITY_ACCEL_TYPE_MASK if yaw_rad is None else VELOCITY_ACCEL_YAW_TYPE_MASK
     a = (0.0, 0.0) if accel_ne_m_s2 is None else accel_ne_m_s2
     return mav.set_position_target_local_ned_encode(
         msec(time_s), target_system, target_component, mavlink.MAV_FRAME_LOCAL_NED,
         mask, 0, 0, 0, float(v_ne_m_s[0]), float(v_ne_m_s[1]), float(vz_m_s),
-        float(a[0]), float(a[1]), 0, 0, 0)
+        float(a[0]), float(a[1]), 0, 0.0 if yaw_rad is None else float(yaw_rad), 0)
 
 
 def local_position(mav, time_s: float, p: np.ndarray, v: np.ndarray) -> Outgoing:

@@ -8,7 +8,10 @@ session asks for, and places the autopilot's local frame in the mission's.
 The autopilot's own loops replace our inner loop: the onboard streams the MPC's velocity
 reference as SET_POSITION_TARGET_LOCAL_NED (``setpoint``, on every state it gets: the link asks
 for LOCAL_POSITION_NED at 50 Hz) and reads its own state from the autopilot's
-LOCAL_POSITION_NED. Before the flight (PX4's stream before OFFBOARD, its climb) the link keeps
+LOCAL_POSITION_NED. The mask: the velocity alone, with the MPC's acceleration feed-forward
+where the autopilot takes it (PX4; ArduCopter 4.1 on, by its AUTOPILOT_VERSION: 4.0 stops on
+one), and always the mission's heading (``heading_rad``): left out, ArduPilot would turn the
+nose to the direction of travel and PX4 leave it uncontrolled. Before the flight (PX4's stream before OFFBOARD, its climb) the link keeps
 the stream going on its own timer too (``STREAM_TIMER_S``), whatever the telemetry does.
 
 One clock for the fleet: each autopilot stamps its messages with its time since its own boot
@@ -68,7 +71,7 @@ class AutopilotLink:
 
     def __init__(self, conn, system_id: int, *, altitude_m: float, stream_hz: float = 50.0,
                  retry_s: float = 0.5, mission_origin: GeodeticOrigin | None = None,
-                 log=lambda text: None, clock=time.monotonic) -> None:
+                 log=lambda text: None, clock=time.monotonic, heading_rad: float = 0.0) -> None:
         self.conn = conn  # a pymavlink mavfile (conn.mav.send, conn.recv_msg)
         self.system_id = system_id
         self.altitude_m = altitude_m
@@ -89,7 +92,11 @@ class AutopilotLink:
         self.boot_offset_s: float | None = None
         self.told: list[Tell] = []  # for the ground station (the onboard sends them on)
         self.acks: list[tuple[int, int]] = []
-        self.accel_ok = True  # the autopilot takes a velocity + acceleration setpoint
+        # the autopilot takes a velocity + acceleration setpoint: PX4 does, ArduCopter from 4.1
+        # (its AUTOPILOT_VERSION says; until then, and never told, velocity only)
+        self.accel_ok = False
+        self.version: tuple[int, int, int] | None = None
+        self.heading_rad = heading_rad  # the heading every setpoint holds (the mission's)
         self._beat_at = -1e9
         self._streamed_at = -1e9
         self._newest_boot_ms = 0  # time_boot_ms of the newest state (setpoints echo it)
@@ -147,6 +154,8 @@ class AutopilotLink:
         autopilot = msg.get_srcComponent() == contract.COMP_AUTOPILOT
         event = None
         if kind == "HEARTBEAT" and autopilot:
+            if self.session.dialect is None and DIALECTS.get(msg.autopilot) is Dialect.PX4:
+                self.accel_ok = True  # PX4 takes the feed-forward in OFFBOARD, any version
             event = AutopilotHeartbeat(DIALECTS.get(msg.autopilot),
                                        bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
                                        int(msg.custom_mode))
@@ -163,6 +172,8 @@ class AutopilotLink:
             event = LandedState(int(msg.landed_state))
         elif kind == "GLOBAL_POSITION_INT" and autopilot:
             event = HomeAltitude(msg.relative_alt * 1e-3)
+        elif kind == "AUTOPILOT_VERSION" and autopilot:
+            self._take_version(int(msg.flight_sw_version))
         elif kind == "SYSTEM_TIME" and autopilot:
             if self._take_clock(int(msg.time_unix_usec), int(msg.time_boot_ms)):
                 event = ClockKnown()
@@ -189,6 +200,20 @@ class AutopilotLink:
                      f"{np.round(offset, 3).tolist()} m in the mission's")
         self.ekf_origin, self.offset_ned_m = origin, offset
         return True
+
+    def _take_version(self, flight_sw_version: int) -> None:
+        """AUTOPILOT_VERSION: which setpoint masks it takes (ArduCopter 4.0 stops on a velocity
+        + acceleration one: \"input is not valid\"; 4.1 on takes it)."""
+        v = (flight_sw_version >> 24 & 0xFF, flight_sw_version >> 16 & 0xFF,
+             flight_sw_version >> 8 & 0xFF)
+        if v == self.version:
+            return
+        self.version = v
+        if self.session.dialect is Dialect.ARDUPILOT:
+            self.accel_ok = v >= (4, 1, 0)
+        self.log(f"autopilot {self.session.dialect.value if self.session.dialect else '?'} "
+                 f"{v[0]}.{v[1]}.{v[2]}: setpoints velocity"
+                 + (" + acceleration" if self.accel_ok else " only") + ", heading held")
 
     def take_back(self) -> None:
         """The ground station asks: the pre-flight again after a stop (mode, arm, ...)."""
@@ -230,7 +255,7 @@ class AutopilotLink:
         self._streamed_at = self.clock()
         self.conn.mav.send(contract.velocity_setpoint(
             self.conn.mav, self._newest_boot_ms * 1e-3, self.system_id, contract.COMP_AUTOPILOT,
-            v_ne_m_s, vz_m_s, accel_ne_m_s2))
+            v_ne_m_s, vz_m_s, accel_ne_m_s2, self.heading_rad))
 
     def _do(self, actions) -> None:
         if self.session.phase is not self._phase_said:

@@ -8,7 +8,7 @@ to send (``Action``s) and says what the setpoint stream carries (``stream``). Th
 The pre-flight, each phase a ``Phase``:
 
     both       HEARTBEAT -> STREAMS (SET_MESSAGE_INTERVAL, one at a time, each re-sent until
-               acknowledged) -> ORIGIN (its EKF origin: GPS_GLOBAL_ORIGIN asked for until it
+               acknowledged; then AUTOPILOT_VERSION asked for once) -> ORIGIN (its EKF origin: GPS_GLOBAL_ORIGIN asked for until it
                comes; no local position means nothing to fly on) -> CLOCK (a SYSTEM_TIME with
                its GPS time: its time_boot_ms on the mission clock)
     ArduPilot  -> MODE (GUIDED) -> PREARM -> ARM -> TAKEOFF (NAV_TAKEOFF to the mission
@@ -98,7 +98,8 @@ class SessionParams:
         (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
         (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 5.0),
         (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2.0),
-        (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0))
+        (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0),
+        (mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0.0))  # 0 Hz: once (REQUEST_MESSAGE)
     retry_s: float = 0.5  # a command without an answer is sent again
     command_deadline_s: float = 30.0  # TEMPORARILY_REJECTED (or silence) given up after
     stream_deadline_s: float = 10.0  # a stream request unanswered this long: gone on without
@@ -209,7 +210,8 @@ def message_name(msg_id: int) -> str:
 COMMAND_NAMES = {mavlink.MAV_CMD_DO_SET_MODE: "the mode change",
                  mavlink.MAV_CMD_COMPONENT_ARM_DISARM: "ARM",
                  mavlink.MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
-                 mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL"}
+                 mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: "SET_MESSAGE_INTERVAL",
+                 mavlink.MAV_CMD_REQUEST_MESSAGE: "REQUEST_MESSAGE"}
 FINAL = (mavlink.MAV_RESULT_FAILED, mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED)
 
 
@@ -388,8 +390,8 @@ class AutopilotSession:
         if self.phase is Phase.STREAMS:
             msg = message_name(pending.params[0])
             if result in FINAL:
-                self._tell(mavlink.MAV_SEVERITY_WARNING, f"the autopilot refused the "
-                           f"{msg} stream ({result_name(result)}): going on without it")
+                self._tell(mavlink.MAV_SEVERITY_WARNING, f"the autopilot refused "
+                           f"{msg} ({result_name(result)}): going on without it")
                 self._next_stream(now_s)
             return  # TEMPORARILY_REJECTED: again after retry_s
         if ((command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
@@ -446,11 +448,13 @@ class AutopilotSession:
                 return
             msg_id, hz = p.streams_hz[self._stream_k]
             if self._overdue(now_s, p.stream_deadline_s):
-                self._tell(mavlink.MAV_SEVERITY_WARNING, f"no answer to SET_MESSAGE_INTERVAL "
-                           f"for {message_name(msg_id)} in {p.stream_deadline_s:g} s: going on")
+                self._tell(mavlink.MAV_SEVERITY_WARNING, f"no answer to the request for "
+                           f"{message_name(msg_id)} in {p.stream_deadline_s:g} s: going on")
                 self._next_stream(now_s)
-            else:
+            elif hz > 0:
                 self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / hz), now_s)
+            else:  # once: what it is (AUTOPILOT_VERSION)
+                self._command(mavlink.MAV_CMD_REQUEST_MESSAGE, (msg_id,), now_s)
         elif phase is Phase.ORIGIN:
             if self.origin_known:
                 self._enter(self._after_origin(), now_s)

@@ -46,6 +46,9 @@ again). Every behaviour that a test switches is a ``StandinBehaviour`` field and
 - A pilot's RC mode switch ``rc_switch_after_s`` after its onboard's setpoints first flew it
   (mid-flight, whenever the pre-flight ended): ArduPilot to LOITER, PX4 to POSCTL, whatever the
   onboard streams.
+- Its heading: a setpoint's yaw held; none given, ArduPilot turns the nose to the direction of
+  travel (WP_YAW_BEHAVIOR 2, ``AutoYaw`` look-ahead), PX4 keeps its heading. AUTOPILOT_VERSION
+  says ArduCopter 4.5.7 (4.0.7 with ``old_mask_handling``) or PX4 1.14.3.
 - SET_MESSAGE_INTERVAL sets each stream's rate (``StreamRates``; LOCAL_POSITION_NED and
   ATTITUDE_QUATERNION only once asked for); HEARTBEAT too.
 """
@@ -65,6 +68,10 @@ PX4_MAIN_POSCTL, PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 3, 4, 6
 PX4_SUB_AUTO_LOITER = 3
 PX4_FORCE_MAGIC = 21196  # param2 of a forced arm / disarm (both firmwares)
 PREARM_DISPLAY_S = 30.0  # ArduPilot says its failing pre-arm check this often (disarmed)
+LOOK_AHEAD_MIN_SPEED_M_S = 1.0  # ArduPilot, yaw not commanded: the nose turns to the travel
+# the firmware each says it is (AUTOPILOT_VERSION.flight_sw_version: major, minor, patch, type
+# 255 official): ArduCopter 4.5.7 (4.0.7 with old_mask_handling), PX4 1.14.3
+VERSIONS = {"ardupilot": (4, 5, 7), "ardupilot-old": (4, 0, 7), "px4": (1, 14, 3)}
 
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:
@@ -221,11 +228,12 @@ class StreamRates:
 @dataclass(frozen=True)
 class StandinCommand:
     """What the stand-in's loops fly now: a velocity (NE, m/s) with its acceleration
-    feed-forward (m/s^2), and an altitude (m, up, the mission's frame)."""
+    feed-forward (m/s^2), an altitude (m, up, the mission's frame) and a heading (rad)."""
 
     velocity_ne_m_s: np.ndarray
     accel_ne_m_s2: np.ndarray
     altitude_m: float
+    yaw_rad: float = 0.0
 
 
 ZERO2 = np.zeros(2)
@@ -237,6 +245,7 @@ class StandinCounts:
 
     setpoints: int = 0  # taken and flown on
     setpoints_ignored: int = 0  # not in its velocity mode, or a mask it drops
+    setpoints_with_yaw: int = 0  # a heading commanded
     setpoints_after_rc_switch: int = 0
     first_flown_s: float | None = None  # when its onboard's setpoints first flew it
     rc_switched_at_s: float | None = None
@@ -284,6 +293,8 @@ class StandinAutopilot:
         self._a = ZERO2
         self._climb_m_s = 0.0
         self._setpoint_at_s = -math.inf  # arrival (simulation time) of the newest setpoint
+        self._yaw_sp: float | None = None  # the newest setpoint's heading (None: not given)
+        self.yaw_ref_rad: float | None = None  # the heading its loops hold (None: as it is)
         self._prearm_said_s = -math.inf
 
     # -- what it is -----------------------------------------------------------------------------
@@ -300,6 +311,14 @@ class StandinAutopilot:
     @property
     def custom_mode_now(self) -> int:
         return self.custom_mode
+
+    @property
+    def flight_sw_version(self) -> int:
+        """AUTOPILOT_VERSION.flight_sw_version: major << 24 | minor << 16 | patch << 8 | 255."""
+        key = ("ardupilot-old" if self.b.old_mask_handling else "ardupilot") \
+            if self.flavour is Flavour.ARDUPILOT else "px4"
+        major, minor, patch = VERSIONS[key]
+        return (major << 24) | (minor << 16) | (patch << 8) | 255
 
     @property
     def streams_origin(self) -> bool:
@@ -358,8 +377,9 @@ class StandinAutopilot:
 
     # -- inputs ---------------------------------------------------------------------------------
     def setpoint(self, t: float, v_ne_m_s: np.ndarray, vz_m_s: float,
-                 accel_ne_m_s2: np.ndarray | None = None) -> bool:
-        """A velocity setpoint (NED) taken at t; returns whether it flies on it."""
+                 accel_ne_m_s2: np.ndarray | None = None, yaw_rad: float | None = None) -> bool:
+        """A velocity setpoint (NED; a heading to hold or None) taken at t; returns whether it
+        flies on it."""
         c = self.counts
         if self.rc_switched:
             c.setpoints_after_rc_switch += 1
@@ -379,6 +399,8 @@ class StandinAutopilot:
         self._v = np.asarray(v_ne_m_s, dtype=float).copy()
         self._a = ZERO2 if accel_ne_m_s2 is None else np.asarray(accel_ne_m_s2, float).copy()
         self._climb_m_s = -float(vz_m_s)
+        self._yaw_sp = None if yaw_rad is None or not math.isfinite(yaw_rad) else float(yaw_rad)
+        c.setpoints_with_yaw += self._yaw_sp is not None
         c.setpoints += 1
         c.last_setpoint_s = t
         return True
@@ -506,10 +528,13 @@ class StandinAutopilot:
         self.texts.append((severity, text[:50]))
 
     # -- what the loops fly ---------------------------------------------------------------------
-    def step(self, t: float, dt: float, altitude_m: float) -> StandinCommand:
-        """Its state machine at t (the vehicle at altitude_m) and what its loops fly until
-        t + dt."""
+    def step(self, t: float, dt: float, altitude_m: float,
+             yaw_now_rad: float = 0.0) -> StandinCommand:
+        """Its state machine at t (the vehicle at altitude_m, heading yaw_now_rad) and what its
+        loops fly until t + dt."""
         b = self.b
+        if self.yaw_ref_rad is None:
+            self.yaw_ref_rad = yaw_now_rad
         c = self.counts
         if c.first_flown_s is None and self.flown_by_setpoints(t):
             c.first_flown_s = t
@@ -539,13 +564,24 @@ class StandinAutopilot:
                     self.taken_off = True
                 if not self.landed:  # landed: ground handling, nothing moves
                     v, a, climb = self._v, self._a, self._climb_m_s
+                    self._steer(v)
         self._auto_disarm(t)
         if self.landed:  # on its pad: nothing moves
-            return StandinCommand(ZERO2, ZERO2, self.alt_ref_m)
+            return StandinCommand(ZERO2, ZERO2, self.alt_ref_m, self.yaw_ref_rad)
         self.alt_ref_m += climb * dt
         if self.flavour is Flavour.ARDUPILOT and self.sub is GuidedSub.TAKEOFF:
             self.alt_ref_m = min(self.alt_ref_m, self.takeoff_target_m)  # there: it holds
-        return StandinCommand(v, a, self.alt_ref_m)
+        return StandinCommand(v, a, self.alt_ref_m, self.yaw_ref_rad)
+
+    def _steer(self, v_ne_m_s: np.ndarray) -> None:
+        """The heading flown on a setpoint: the one commanded; none commanded, ArduPilot turns
+        the nose to the direction of travel (WP_YAW_BEHAVIOR's default, above 1 m/s), PX4 keeps
+        the one it has."""
+        if self._yaw_sp is not None:
+            self.yaw_ref_rad = self._yaw_sp
+        elif (self.flavour is Flavour.ARDUPILOT
+              and math.hypot(v_ne_m_s[0], v_ne_m_s[1]) > LOOK_AHEAD_MIN_SPEED_M_S):
+            self.yaw_ref_rad = math.atan2(v_ne_m_s[1], v_ne_m_s[0])
 
     def _takeoff_climb(self, t: float) -> float:
         """ArduPilot's take-off climb rate: off the ground after the spool-up, then up."""

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.failsafe_params import FailsafeParams
-from common.frames import ned_to_body
+from common.frames import euler_from_quat, ned_to_body
 from common.geodetic import GeodeticOrigin
 from mavlink_fleet import (
     codec,
@@ -146,6 +146,7 @@ class PhysicsNode:
             self.standin_loops = standin_loops
             self._standin_peer: list[tuple[str, int] | None] = [None] * self.m
             self._alt_ref = start_alt.copy()
+            self._yaw_ref = np.zeros(self.m)  # the heading each stand-in's loops hold
             # the simulation time of the newest state each one sent its onboard: in lockstep a
             # UAV flown by its onboard's setpoints owes the answer to that one
             self._state_sent_t = np.full(self.m, -1.0)
@@ -558,15 +559,17 @@ class PhysicsNode:
         v_ref = np.zeros((self.m, 2))
         a_ff = np.zeros((self.m, 2))
         pos, vel, quat, rate = self.world.uav_views()
+        yaw_now = euler_from_quat(quat)[:, 2]
         for i, ap in enumerate(self.standin):
-            cmd = ap.step(t, self.dt, float(-pos[i, 2]))
+            cmd = ap.step(t, self.dt, float(-pos[i, 2]), float(yaw_now[i]))
+            self._yaw_ref[i] = cmd.yaw_rad
             if ap.rc_switched and self.rc_switched_wall[i] is None:
                 self.rc_switched_wall[i] = time.time()
                 log(f"UAV {i + 1}: its pilot switched it to mode {ap.custom_mode} at t = "
                     f"{t:.2f} s")
             v_ref[i], a_ff[i], self._alt_ref[i] = cmd.velocity_ne_m_s, cmd.accel_ne_m_s2, cmd.altitude_m
         self._cmd[:] = self.standin_loops.step(pos, vel, quat, rate, v_ref, a_ff,
-                                               self._alt_ref, np.zeros(self.m))
+                                               self._alt_ref, self._yaw_ref)
 
     def _owed(self) -> set[int]:
         """Lockstep: the UAVs (0-based) whose command for the step waits to be integrated. With

@@ -22,8 +22,6 @@ from mavlink_fleet import contract, vehicle_report
 from mavlink_fleet.contract import mavlink
 from slungload.processes.autopilot_standin import StandinAutopilot
 
-VELOCITY_MASKS = (contract.VELOCITY_TYPE_MASK, contract.VELOCITY_ACCEL_TYPE_MASK)
-
 
 class StandinWire:
     """Stand-in ``ap``'s messages over ``mav`` (a pymavlink MAVLink set to its source)."""
@@ -45,12 +43,13 @@ class StandinWire:
         if kind == "HEARTBEAT" or getattr(msg, "target_system", ap.system_id) != ap.system_id:
             return [], None
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
-            if msg.type_mask not in VELOCITY_MASKS:
+            if msg.type_mask not in contract.VELOCITY_MASKS:
                 ap.counts.setpoints_ignored += 1
                 return [], None
-            acc = (np.array([msg.afx, msg.afy])
-                   if msg.type_mask == contract.VELOCITY_ACCEL_TYPE_MASK else None)
-            ap.setpoint(t, np.array([msg.vx, msg.vy]), msg.vz, acc)
+            acc = (np.array([msg.afx, msg.afy]) if msg.type_mask in contract.ACCEL_MASKS
+                   else None)
+            yaw = msg.yaw if msg.type_mask in contract.YAW_MASKS else None
+            ap.setpoint(t, np.array([msg.vx, msg.vy]), msg.vz, acc, yaw)
             # it echoes the stand-in's time_boot_ms of the state it answers
             answered = ap.sim_time_of(msg.time_boot_ms)
             return self.texts(), answered if answered <= t + 1e-7 else None
@@ -70,8 +69,17 @@ class StandinWire:
             out.append(self.origin(t))
         if ap.version_asked:
             ap.version_asked = False
-            out.append(vehicle_report.autopilot_version(self.mav, ap.system_id))
+            out.append(self.version())
         return out, None
+
+    def version(self):
+        """AUTOPILOT_VERSION: the firmware and version it is (``flight_sw_version``)."""
+        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        return self.mav.autopilot_version_encode(caps, self.ap.flight_sw_version, 0, 0, 0,
+                                                 bytes(8), bytes(8), bytes(8), 0, 0,
+                                                 0x534C0000 + self.ap.system_id)
 
     def texts(self) -> list:
         out = [self.mav.statustext_encode(severity, text.encode())
@@ -98,7 +106,10 @@ class StandinWire:
                                                  else mavlink.MAV_STATE_STANDBY)))
             if ap.streams_origin and ap.has_origin(t):
                 out.append(self.origin(t))
-        if ap.has_origin(t) and rates.due("LOCAL_POSITION_NED", t):
+        # a state due, or the last one again (the lockstep clock stands and re-sends: the
+        # answer to it may have been lost)
+        again = abs(t - self.state_sent_t) < 1e-9
+        if ap.has_origin(t) and (rates.due("LOCAL_POSITION_NED", t) or again):
             # in its own local frame: from its EKF origin
             out.append(contract.local_position(mav, boot_s, p - ap.ekf_offset_ned_m, v))
             self.state_sent_t = t

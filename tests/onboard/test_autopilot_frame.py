@@ -57,12 +57,14 @@ def _streams_acked(link, conn, t: float) -> float:
     clock."""
     for _ in range(100):
         link.tick()
-        cmds = [m for m in conn.wire.messages() if m.get_type() == "COMMAND_LONG"
-                and m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+        cmds = [m for m in conn.wire.messages() if m.get_type() == "COMMAND_LONG" and (
+            m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+            or (m.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+                and m.param1 == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION))]
         if not cmds:
             return t
         link.handle(_from_autopilot(mavlink.MAVLink_command_ack_message(
-            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_RESULT_ACCEPTED)))
+            cmds[-1].command, mavlink.MAV_RESULT_ACCEPTED)))
     raise AssertionError("the stream requests never ended")
 
 

@@ -182,7 +182,7 @@ def test_stream_requests_are_sent_again_until_acknowledged():
     loop.run_until(lambda: loop.link.phase not in (Phase.HEARTBEAT, Phase.STREAMS), 30.0)
     sent = loop.sent_commands(INTERVAL)
     asked = [m.param1 for _, m in sent]
-    n = len(SessionParams(10.0).streams_hz)
+    n = sum(hz > 0 for _, hz in SessionParams(10.0).streams_hz)
     print(f"{len(sent)} SET_MESSAGE_INTERVAL sent for {n} streams, 3 lost, resent "
           f"{sent[1][0] - sent[0][0]:.2f} s apart")
     assert len(sent) == n + 3
@@ -222,6 +222,25 @@ def test_a_pilots_mode_switch_in_flight_stops_the_stream_until_the_gcs_asks(flav
     assert len(loop.sent_commands(ARM)) <= arms + 1  # armed already: accepted at once
     loop.run_until(lambda: False, 1.0)
     assert loop.ap.flown_by_setpoints(loop.t)
+
+
+@pytest.mark.parametrize("old", [False, True])
+def test_the_mask_follows_the_autopilots_version_and_the_heading_is_always_held(old):
+    """ArduCopter 4.5.7 takes velocity + acceleration; 4.0.7 stops on that mask, so its
+    setpoints go velocity-only; every one holds the mission's heading (yaw 0)."""
+    from mavlink_fleet import contract
+
+    loop = _ready("ardupilot", StandinBehaviour(old_mask_handling=old))
+    loop.link.setpoint(np.array([1.0, 0.0]), 0.0, np.array([0.3, 0.0]))  # flying, with FF
+    loop.step()
+    last = loop.setpoints_sent()[-1][1]
+    want = contract.VELOCITY_YAW_TYPE_MASK if old else contract.VELOCITY_ACCEL_YAW_TYPE_MASK
+    print(f"version {loop.link.version}: mask {last.type_mask:#06x}, yaw {last.yaw}, "
+          f"ignored by the stand-in {loop.ap.counts.setpoints_ignored}")
+    assert loop.link.version == ((4, 0, 7) if old else (4, 5, 7))
+    assert last.type_mask == want and last.yaw == 0.0 and loop.link.accel_ok is not old
+    assert loop.ap.counts.setpoints_ignored == 0  # nothing it would drop
+    assert loop.ap.counts.setpoints_with_yaw == loop.ap.counts.setpoints
 
 
 def test_a_disarm_in_flight_stops_the_session():

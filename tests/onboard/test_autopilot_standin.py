@@ -138,3 +138,47 @@ def test_old_ardupilot_drops_a_velocity_and_acceleration_setpoint():
 def test_standin_stamps_its_own_clock():
     ap = _standin(boot_s=600.0)
     assert ap.boot_ms(1.5) == 601_500 and ap.sim_time_of(601_500) == pytest.approx(1.5)
+
+
+def test_heading_ardupilot_turns_to_the_travel_unless_told_px4_keeps_its_own():
+    for flavour, mode in (("ardupilot", ARDUPILOT_GUIDED), ("px4", px4_custom_mode(PX4_MAIN_OFFBOARD))):
+        for yaw in (None, 0.0):
+            ap = _standin(flavour, prearm_fail_s=0.0, origin_after_s=0.0, start_landed=False)
+            ap.setpoint(0.0, np.zeros(2), 0.0)
+            ap.set_mode(0.0, mode)
+            east = (np.array([0.0, 2.0]), 0.0, None, yaw)  # 2 m/s east
+            t, cmd = 0.0, None
+            while t < 1.0:
+                ap.setpoint(t, *east)
+                cmd = ap.step(t, 0.01, 8.0, 0.3)  # its nose at 0.3 rad
+                t = round(t + 0.01, 9)
+            print(f"{flavour}, yaw {yaw}: heading held {cmd.yaw_rad:.3f} rad")
+            if yaw is not None:
+                assert cmd.yaw_rad == 0.0  # commanded: held
+            elif flavour == "ardupilot":
+                assert cmd.yaw_rad == pytest.approx(np.pi / 2)  # the nose to the travel (east)
+            else:
+                assert cmd.yaw_rad == pytest.approx(0.3)  # as it was
+
+
+def test_standin_sends_its_state_at_the_asked_rate_and_again_when_the_clock_stands():
+    """50 Hz asked of a 100 Hz physics: every second step; the lockstep clock standing (the
+    physics re-publishes the same instant) brings the same state again: its answer may have
+    been lost."""
+    from common.geodetic import GeodeticOrigin
+    from mavlink_fleet.contract import mavlink as ml
+    from slungload.processes.standin_wire import StandinWire
+
+    ap = _standin("px4", origin_after_s=0.0)
+    wire = StandinWire(ap, ml.MAVLink(None, srcSystem=1, srcComponent=1), GeodeticOrigin())
+    assert ap.rates.set_interval(ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000) == 0
+
+    def states(t):
+        return [m for m in wire.telemetry(t, t, np.zeros(3), np.zeros(3),
+                                          np.array([1.0, 0, 0, 0]), np.zeros(3))
+                if getattr(m, "name", None) == "LOCAL_POSITION_NED"
+                or type(m).__name__ == "Outgoing" and m.layout.cls.msgname == "LOCAL_POSITION_NED"]
+
+    sent = [len(states(round(k * 0.01, 9))) for k in range(10)]
+    assert sent == [1, 0] * 5
+    assert len(states(0.08)) == 1  # t = 0.08 again: the same state again

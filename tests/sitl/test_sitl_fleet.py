@@ -178,10 +178,16 @@ def _forge_to_standins(ports: contract.Ports, n_uavs: int, stop) -> dict[str, in
 # EKF origins of the stand-ins (N, E, D metres from the mission's origin): 30 m apart, one
 # with its altitude datum 7 m higher, as real vehicles' first GPS fixes would place them
 SPREAD_ORIGINS = "0,0,0;30,0,0;0,30,-7;-21,21,3"
+# ... and booted minutes apart (their time_boot_ms at the simulation's 0, s)
+SPREAD_BOOTS = "0,180,600,3600"
 STANDIN_MODES = {"ardupilot": 4, "px4": 6 << 16}  # GUIDED; OFFBOARD
+# E_max of the short mission through the same mixed stand-ins at this branch's start (a38d52a:
+# stand-ins hovering at the start, arming at once, one origin, one clock), flown on this host
+TODAYS_E_MAX_M = 0.0875
 
 
-def _standin_flight(tmp_path: Path, name: str, origins: str | None) -> tuple[dict, dict, dict]:
+def _standin_flight(tmp_path: Path, name: str, origins: str | None,
+                    boots: str | None = None) -> tuple[dict, dict, dict]:
     """The short mission through stand-in autopilots (odd UAVs ArduPilot, even PX4) over
     signed links, forged disarms going to every stand-in meanwhile: (metrics, physics
     stats, forgeries sent)."""
@@ -192,7 +198,9 @@ def _standin_flight(tmp_path: Path, name: str, origins: str | None) -> tuple[dic
     offset = free_offset()
     argv = [*CLI, "sitl", "--mission", str(mission), "--lockstep", "--no-web", "--json",
             "--out", str(out), "--port-offset", str(offset), "--autopilot-standin", "mixed"]
-    proc = subprocess.Popen(argv + (["--standin-ekf-origins", origins] if origins else []),
+    argv += ["--standin-ekf-origins", origins] if origins else []
+    argv += ["--standin-boot-s", boots] if boots else []
+    proc = subprocess.Popen(argv,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     sent = {}
     n_uavs = load_mission(mission).world.n_uavs
@@ -206,10 +214,15 @@ def _standin_flight(tmp_path: Path, name: str, origins: str | None) -> tuple[dic
           f"{stats['standin_signing']}")
     assert metrics["completed"] is True, metrics["failure_reason"]
     for i, ap in enumerate(stats["standin"], 1):
-        # the autopilot was put in its velocity mode, armed, and flown by velocity setpoints
+        # the autopilot was put in its velocity mode, armed once (after its pre-arm checks
+        # passed: none refused), took off (ArduPilot by NAV_TAKEOFF, PX4 by setpoint) without
+        # its take-off cancelled or an auto-disarm, and was flown by velocity setpoints
         assert ap["flavour"] == ("ardupilot" if i % 2 else "px4") and ap["armed"] is True
         assert ap["custom_mode"] == STANDIN_MODES[ap["flavour"]]
-        assert ap["mode_changes"] >= 1
+        assert ap["mode_changes"] == 1 and not ap["landed"]
+        assert ap["commands"]["400"] == 1 and ap["arm_refusals"] == 0
+        assert ap["takeoffs"] == (1 if i % 2 else 0) and ap["takeoffs_cancelled"] == 0
+        assert ap["auto_disarms"] == 0
         # at >= 10 Hz of simulated time over the whole flight
         assert ap["setpoints"] >= 10 * metrics["sim_time_s"]
     # every setpoint the stand-ins took came signed with the run's key; the forgeries did not
@@ -231,12 +244,16 @@ def _standin_flight(tmp_path: Path, name: str, origins: str | None) -> tuple[dic
 def test_onboards_fly_through_stand_in_autopilots_whose_ekf_origins_differ(tmp_path: Path):
     """Each onboard flies its UAV through a stand-in ArduPilot or PX4 over a signed link (the
     default key), while forged disarms (unsigned, wrong key) go to every stand-in: they are
-    refused and counted, every autopilot stays armed in its velocity mode. Then again with the
-    stand-ins' EKF origins 30 m apart (one 7 m higher): each onboard reads its autopilot's
-    GPS_GLOBAL_ORIGIN (PX4 streams it, ArduPilot is asked), flies in the mission's frame, and
-    the formation flies as with one origin (E_max within 0.1 m)."""
+    refused and counted, every autopilot stays armed in its velocity mode. The stand-ins as the
+    firmware (issue 17): landed and disarmed, pre-arm checks failing the first 5 s, an EKF
+    origin only after 1 s; each onboard's pre-flight takes off (ArduPilot NAV_TAKEOFF, PX4 by
+    setpoint). Then again with the stand-ins' EKF origins 30 m apart (one 7 m higher) and their
+    clocks booted 0, 3, 10 and 60 minutes before the simulation's 0: each onboard reads its
+    autopilot's GPS_GLOBAL_ORIGIN (PX4 streams it, ArduPilot is asked) and SYSTEM_TIME, flies
+    in the mission's frame and on its clock, and the formation flies as with one origin and one
+    clock, and as at this branch's start (E_max within 0.1 m of each)."""
     same, _, _ = _standin_flight(tmp_path, "same-origin", None)
-    spread, _, logs = _standin_flight(tmp_path, "spread-origins", SPREAD_ORIGINS)
+    spread, _, logs = _standin_flight(tmp_path, "spread-origins", SPREAD_ORIGINS, SPREAD_BOOTS)
     for i, ned in enumerate(SPREAD_ORIGINS.split(";"), 1):
         found = re.search(r"its local frame is at N, E, D = \[([-\d.e]+), ([-\d.e]+), "
                           r"([-\d.e]+)\] m in the mission's", logs[i])
@@ -244,6 +261,10 @@ def test_onboards_fly_through_stand_in_autopilots_whose_ekf_origins_differ(tmp_p
         # the origin on the wire is in 1e-7 deg and mm steps: within 1 cm
         assert np.allclose([float(g) for g in found.groups()],
                            [float(x) for x in ned.split(",")], atol=0.01), found.group(0)
-    print(f"E_max: one origin {same['e_max_m']:.4f} m, origins 30 m apart "
-          f"{spread['e_max_m']:.4f} m")
+    for i, boot in enumerate(SPREAD_BOOTS.split(","), 1):
+        assert f"(booted {float(boot):.1f} s before the mission clock's 0)" in logs[i], logs[i]
+    print(f"E_max: one origin {same['e_max_m']:.4f} m, origins 30 m apart and clocks minutes "
+          f"apart {spread['e_max_m']:.4f} m; at this branch's start {TODAYS_E_MAX_M:.4f} m")
     assert abs(spread["e_max_m"] - same["e_max_m"]) < 0.1
+    assert abs(same["e_max_m"] - TODAYS_E_MAX_M) < 0.1
+    assert abs(spread["e_max_m"] - TODAYS_E_MAX_M) < 0.1
