@@ -140,8 +140,9 @@ class AutopilotLink:
             return False
         offset = (time_unix_usec * 1e-6 - contract.MISSION_EPOCH_UNIX_S) - time_boot_ms * 1e-3
         if self.boot_offset_s is None or abs(offset - self.boot_offset_s) > 0.01:
-            self.log(f"autopilot clock: its time_boot_ms 0 is mission time {offset:.3f} s "
-                     f"(booted {-offset:.1f} s before the mission clock's 0)")
+            # (+ 0.0: no "-0.0" for a vehicle booted with the mission clock)
+            self.log(f"autopilot clock: its time_boot_ms 0 is mission time {round(offset, 3) + 0.0:.3f} s "
+                     f"(booted {round(-offset, 3) + 0.0:.1f} s before the mission clock's 0)")
         self.boot_offset_s = offset
         return True
 
