@@ -14,12 +14,13 @@ The pre-flight, each phase a ``Phase``:
     ArduPilot  -> MODE (GUIDED) -> PREARM -> ARM -> TAKEOFF (NAV_TAKEOFF to the mission
                altitude, home-relative) -> CLIMB (no setpoint: any would cancel the take-off
                on the ground, ArduCopter ``ModeGuided::set_velaccel``) until EXTENDED_SYS_STATE
-               says IN_AIR and the home-relative altitude is within ``takeoff_tolerance_m`` of
-               the target -> READY. Already in the air at TAKEOFF: no take-off.
+               says IN_AIR and the home-relative altitude has been within
+               ``takeoff_tolerance_m`` of the target for ``settle_s`` (a slung load starts at
+               rest) -> READY. Already in the air at TAKEOFF: no take-off.
     PX4        -> PRESTREAM (setpoints for ``prestream_s``: PX4 takes OFFBOARD only with a
                recent one) -> MODE (OFFBOARD) -> PREARM -> ARM -> CLIMB (setpoints climbing:
                PX4 takes off in OFFBOARD only on one going up) until IN_AIR and the altitude
-               within the tolerance -> READY.
+               within the tolerance for ``settle_s`` -> READY.
 
 PREARM waits for SYS_STATUS's pre-arm bit (MAV_SYS_STATUS_PREARM_CHECK) to say healthy, so that
 ARM goes once, when the autopilot would take it; with no such bit heard it arms at once.
@@ -108,7 +109,8 @@ class SessionParams:
     prestream_s: float = 1.0  # PX4: setpoints this long before OFFBOARD
     prearm_status_wait_s: float = 3.0  # no pre-arm bit in SYS_STATUS by then: arm without it
     prearm_deadline_s: float = 120.0  # its pre-arm checks failing this long: given up
-    takeoff_tolerance_m: float = 0.3
+    takeoff_tolerance_m: float = 0.2
+    settle_s: float = 2.0  # ... and there this long (a slung load: the formation at rest first)
     climb_deadline_s: float = 120.0
 
 
@@ -244,6 +246,7 @@ class AutopilotSession:
         self.mode_confirmed = False  # a HEARTBEAT showed our mode: from then on watched
         self.arm_confirmed = False  # ... armed
         self.takeoff_target_m: float | None = None  # above home (ArduPilot)
+        self._at_altitude_since: float | None = None
         self.arms_sent = 0
         self._pending: _Pending | None = None
         self._phase_at = 0.0
@@ -340,6 +343,7 @@ class AutopilotSession:
         self.phase = phase
         self._phase_at = now_s
         self._pending = None
+        self._at_altitude_since = None
 
     def _heartbeat(self, beat: AutopilotHeartbeat, now_s: float) -> None:
         if beat.dialect is None:
@@ -545,8 +549,13 @@ class AutopilotSession:
             alt, target = self.above_home_m, self.takeoff_target_m
         else:
             alt, target = self.altitude_m, p.altitude_m
-        if (self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR and alt is not None
-                and target is not None and abs(alt - target) <= p.takeoff_tolerance_m):
+        there = (self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR and alt is not None
+                 and target is not None and abs(alt - target) <= p.takeoff_tolerance_m)
+        if not there:
+            self._at_altitude_since = None
+        elif self._at_altitude_since is None:
+            self._at_altitude_since = now_s
+        if there and now_s - self._at_altitude_since >= p.settle_s:
             self._enter(Phase.READY, now_s)
         elif now_s - self._phase_at > p.climb_deadline_s:
             self._stop(f"not at the mission altitude {p.climb_deadline_s:g} s after arming",

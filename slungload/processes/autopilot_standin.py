@@ -68,6 +68,8 @@ PX4_MAIN_POSCTL, PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 3, 4, 6
 PX4_SUB_AUTO_LOITER = 3
 PX4_FORCE_MAGIC = 21196  # param2 of a forced arm / disarm (both firmwares)
 PREARM_DISPLAY_S = 30.0  # ArduPilot says its failing pre-arm check this often (disarmed)
+TAKEOFF_SLOWING_1_S = 1.0  # ArduPilot's take-off slows into its target (m/s per m left)
+TAKEOFF_DONE_M = 0.01  # ... and is complete this close to it
 LOOK_AHEAD_MIN_SPEED_M_S = 1.0  # ArduPilot, yaw not commanded: the nose turns to the travel
 # the firmware each says it is (AUTOPILOT_VERSION.flight_sw_version: major, minor, patch, type
 # 255 official): ArduCopter 4.5.7 (4.0.7 with old_mask_handling), PX4 1.14.3
@@ -569,8 +571,9 @@ class StandinAutopilot:
         if self.landed:  # on its pad: nothing moves
             return StandinCommand(ZERO2, ZERO2, self.alt_ref_m, self.yaw_ref_rad)
         self.alt_ref_m += climb * dt
-        if self.flavour is Flavour.ARDUPILOT and self.sub is GuidedSub.TAKEOFF:
-            self.alt_ref_m = min(self.alt_ref_m, self.takeoff_target_m)  # there: it holds
+        if (self.flavour is Flavour.ARDUPILOT and self.sub is GuidedSub.TAKEOFF
+                and self.alt_ref_m > self.takeoff_target_m - TAKEOFF_DONE_M):
+            self.alt_ref_m = self.takeoff_target_m  # there (its take-off complete): it holds
         return StandinCommand(v, a, self.alt_ref_m, self.yaw_ref_rad)
 
     def _steer(self, v_ne_m_s: np.ndarray) -> None:
@@ -584,12 +587,15 @@ class StandinAutopilot:
             self.yaw_ref_rad = math.atan2(v_ne_m_s[1], v_ne_m_s[0])
 
     def _takeoff_climb(self, t: float) -> float:
-        """ArduPilot's take-off climb rate: off the ground after the spool-up, then up."""
+        """ArduPilot's take-off climb rate: off the ground after the spool-up, then up, slowing
+        into the target altitude (its position controller's shaping: here 1 1/s of what is left,
+        so that no step in the climb rate bounces the load)."""
         if self.landed:
             if t - self.takeoff_at_s < self.b.spool_s:
                 return 0.0
             self.landed = False
-        return self.b.takeoff_speed_m_s
+        return min(self.b.takeoff_speed_m_s, TAKEOFF_SLOWING_1_S
+                   * max(self.takeoff_target_m - self.alt_ref_m, 0.0))
 
     def _auto_disarm(self, t: float) -> None:
         b = self.b

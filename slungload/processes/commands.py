@@ -403,7 +403,10 @@ def main_onboard(args) -> int:
             from mavlink_fleet.signed_connection import SignedConnection
 
             conn = SignedConnection(conn, ap_signing)
+        # its state at the inner loop's rate: each one answered with a setpoint, as the inner
+        # loop would answer it
         autopilot = AutopilotLink(conn, i, altitude_m=mission.flight.altitude_m,
+                                  stream_hz=1.0 / mission.inner.dt_s,
                                   mission_origin=mission.origin, log=lambda text: log(i, text))
         log(i, f"autopilot link {args.autopilot}"
             + (", signed" if ap_signing is not None else ", unsigned"))

@@ -481,7 +481,9 @@ def test_an_autopilot_state_with_nan_or_no_rotation_is_refused(mission):
 
     node, link, sink = flying_onboard(mission)
     ap = mavlink.MAVLink(None, srcSystem=1, srcComponent=contract.COMP_AUTOPILOT)
-    frames = [ap.attitude_quaternion_encode(100, 0.0, 3.0, 0.0, 0.0, 0, 0, 0, [0.0] * 4),
+    # its clock on the mission's first (SYSTEM_TIME: booted at the mission clock's 0)
+    frames = [ap.system_time_encode(contract.MISSION_EPOCH_UNIX_S * 10**6, 0),
+              ap.attitude_quaternion_encode(100, 0.0, 3.0, 0.0, 0.0, 0, 0, 0, [0.0] * 4),
               ap.local_position_ned_encode(100, 5.0, 5.0, -10.0, math.nan, 0.0, 0.0),
               ap.local_position_ned_encode(110, 5.0, 5.0, -10.0, 0.5, 0.0, 0.0)]
     parsed = mavlink.MAVLink(None).parse_buffer(b"".join(f.pack(ap) for f in frames))
