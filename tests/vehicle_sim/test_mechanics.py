@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from conftest import dragless_config
+from conftest import derivatives_free_and_wired, dragless_config
 
 from vehicle_sim import dynamics as dyn
 from vehicle_sim.atmosphere import Atmosphere, AtmosphereConfig
@@ -28,7 +28,6 @@ def test_compiled_derivative_matches_literal_udwadia_kalaba():
     rng = np.random.default_rng(3)
     cfg = dragless_config(4)
     world = World(cfg, formation_initial_state(cfg), atmosphere=_still_air())
-    air = world.atmosphere
     m = cfg.n_uavs
     for _ in range(50):
         y = world.state_vector
@@ -42,18 +41,7 @@ def test_compiled_derivative_matches_literal_udwadia_kalaba():
             y[b + 13 : b + 17] = rng.uniform(200, 900, size=4)
         y[-3:] = rng.normal(size=3) * 0.3
         cmd = rng.uniform(0, 1000, size=(m, 4))
-        ext = np.zeros((m, 3))
-        out_free = np.empty_like(y)
-        out = np.empty_like(y)
-        mu = np.empty(m)
-        act = np.empty(m, dtype=np.bool_)
-        lv = np.empty((m, 3))
-        rhs = np.empty(m)
-        args = (cmd, world._vp, world._ws, ext)
-        dyn.derivative(0.0, y, *args, np.zeros(m, np.bool_), air.table, air.scalars,
-                       out_free, mu, act, lv, rhs)
-        dyn.derivative(0.0, y, *args, np.ones(m, np.bool_), air.table, air.scalars,
-                       out, mu, act, lv, rhs)
+        out_free, out, mu, act, lv = derivatives_free_and_wired(world, y, cmd)
         uav = y[: dyn.UAV_STRIDE * m].reshape(m, -1)
         a_uk, b_uk = wire_constraint_rows(uav[:, 0:3], uav[:, 3:6], y[-6:-3], y[-3:])
         free = np.concatenate([out_free[: dyn.UAV_STRIDE * m].reshape(m, -1)[:, 3:6].ravel(),

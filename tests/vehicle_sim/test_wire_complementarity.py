@@ -11,7 +11,7 @@ import itertools
 
 import numpy as np
 import pytest
-from conftest import dragless_config
+from conftest import derivatives_free_and_wired, dragless_config
 
 from vehicle_sim.atmosphere import Atmosphere, AtmosphereConfig
 from vehicle_sim.params import WorldConfig
@@ -115,6 +115,23 @@ def test_fast_spin_keeps_every_wire_taut_and_conserves_energy_and_momentum(build
     assert float(np.max(np.abs(s.wire_length_m - cfg.wires.length_m))) < 1e-9
 
 
+def _enumerated_lcp(s: np.ndarray, rate: np.ndarray, tol: float) -> list[np.ndarray]:
+    """Every lam (M,) of lam >= 0, rate - s lam <= 0, complementary, found by trying each set P
+    of pulling wires (rate_P = s_PP lam_P); at least one exists since s is positive definite."""
+    m = rate.shape[0]
+    found = []
+    for k in range(m + 1):
+        for pulling in itertools.combinations(range(m), k):
+            p = list(pulling)
+            lam = np.zeros(m)
+            if p:
+                lam[p] = np.linalg.solve(s[np.ix_(p, p)], rate[p])
+            if np.all(lam >= -tol) and np.all(rate - s @ lam <= tol):
+                found.append(lam)
+    assert found, "no complementary solution (S is positive definite: impossible)"
+    return found
+
+
 def _reference_snap(cfg: WorldConfig, pos, load, vel, load_vel):
     """The inelastic snap by enumeration: among all sets P of pulling wires, the one whose
     impulses (rate_P + S_PP lam_P = 0) are all >= 0 and leave no other wire stretching.
@@ -129,17 +146,7 @@ def _reference_snap(cfg: WorldConfig, pos, load, vel, load_vel):
     rate = a_uk @ q
     s = a_uk @ (inv_m[:, None] * a_uk.T)
     tol = 1e-12 * np.abs(s).max() * max(1.0, np.abs(rate).max())
-    found = []
-    for k in range(m + 1):
-        for pulling in itertools.combinations(range(m), k):
-            p = list(pulling)
-            lam = np.zeros(m)
-            if p:
-                lam[p] = np.linalg.solve(s[np.ix_(p, p)], rate[p])
-            after = rate - s @ lam
-            if np.all(lam >= -tol) and np.all(after <= tol):
-                found.append(lam)
-    assert found, "no complementary solution (S is positive definite: impossible)"
+    found = _enumerated_lcp(s, rate, tol)
     lam = found[0]
     for other in found[1:]:  # degenerate sets give the same solution
         np.testing.assert_allclose(other, lam, atol=1e-9)
@@ -250,15 +257,8 @@ def test_wire_forces_are_the_acceleration_level_complementarity_solution():
             y[b + 6: b + 10] = q / np.linalg.norm(q)
             y[b + 13: b + 17] = rng.uniform(0, 1000, size=4)
         y[-3:] = rng.normal(size=3)
-        air = world.atmosphere
-        out_free, out = np.empty_like(y), np.empty_like(y)
-        mu, act = np.empty(m), np.empty(m, dtype=np.bool_)
-        lv, rhs = np.empty((m, 3)), np.empty(m)
-        args = (np.full((m, 4), 500.0), world._vp, world._ws, np.zeros((m, 3)))
-        dyn.derivative(0.0, y, *args, np.zeros(m, np.bool_), air.table, air.scalars,
-                       out_free, mu, act, lv, rhs)
-        dyn.derivative(0.0, y, *args, np.ones(m, np.bool_), air.table, air.scalars,
-                       out, mu, act, lv, rhs)
+        out_free, out, mu, act, _ = derivatives_free_and_wired(world, y,
+                                                                np.full((m, 4), 500.0))
         uav = y[: dyn.UAV_STRIDE * m].reshape(m, -1)
         a_uk, b_uk = wire_constraint_rows(uav[:, 0:3], uav[:, 3:6], y[-6:-3], y[-3:])
         free = np.concatenate([out_free[: dyn.UAV_STRIDE * m].reshape(m, -1)[:, 3:6].ravel(),
@@ -268,18 +268,8 @@ def test_wire_forces_are_the_acceleration_level_complementarity_solution():
         s = a_uk @ (inv_m[:, None] * a_uk.T)
         q = b_uk - a_uk @ free  # stretching acceleration with no wire force is -q
         tol = 1e-10 * np.abs(s).max() * max(1.0, np.abs(q).max())
-        ref = None
-        for k in range(m + 1):
-            for pulling in itertools.combinations(range(m), k):
-                p = list(pulling)
-                x = np.zeros(m)
-                if p:
-                    x[p] = np.linalg.solve(s[np.ix_(p, p)], q[p])
-                if np.all(x <= tol) and np.all(s @ x - q <= tol):
-                    ref = x
-                    break
-            if ref is not None:
-                break
+        # mu = -lam of the problem with rate -q: pulls lam >= 0, s mu - q <= 0
+        ref = -_enumerated_lcp(s, -q, tol)[0]
         np.testing.assert_allclose(mu, ref, atol=1e-9 * max(1.0, np.abs(ref).max()))
         assert np.all(mu <= 1e-12)
         n_some_slack += int(not np.all(act))
