@@ -4,6 +4,7 @@ boot beacon (HEARTBEAT MAV_STATE_BOOT while a process compiles)."""
 
 from __future__ import annotations
 
+import os
 import select
 import socket
 import struct
@@ -246,16 +247,39 @@ class BootBeacon:
             self._thread.join()
 
 
-def free_port_offset(n_uavs: int, lo: int = 100, hi: int = 400, *, seed: int | None = None,
-                     host: str = HOST) -> int:
-    """A ``--port-offset`` in [lo, hi) whose every UDP port of a fleet of ``n_uavs``
-    (``Ports.all``) can be bound on ``host`` right now, tried in a random order (two callers at
-    once rarely pick the same one); RuntimeError if there is none. For a second fleet on a host,
-    and for tests on a shared machine."""
+OFFSETS_ENV = "SLUNGLOAD_PORT_OFFSETS"  # "LO-HI": where free_port_offset looks by default
+
+
+def default_offset_range() -> tuple[int, int]:
+    """[lo, hi) of the port offsets ``free_port_offset`` tries by default: 100-400, or what
+    $SLUNGLOAD_PORT_OFFSETS says ("LO-HI"): callers that run fleets side by side (parallel
+    test workers, two users of one host) give each its own range, so that two fleets never
+    pick ports that overlap between the pick and the bind."""
+    text = os.environ.get(OFFSETS_ENV, "").strip()
+    if not text:
+        return 100, 400
+    try:
+        lo, hi = (int(x) for x in text.split("-"))
+    except ValueError:
+        lo = hi = -1
+    if not 0 <= lo < hi:
+        raise ValueError(f"${OFFSETS_ENV} = {text!r}: give LO-HI, two port offsets, "
+                         "0 <= LO < HI")
+    return lo, hi
+
+
+def free_port_offset(n_uavs: int, lo: int | None = None, hi: int | None = None, *,
+                     seed: int | None = None, host: str = HOST) -> int:
+    """A ``--port-offset`` in [lo, hi) (default ``default_offset_range()``) whose every UDP
+    port of a fleet of ``n_uavs`` (``Ports.all``) can be bound on ``host`` right now, tried in
+    a random order (two callers at once rarely pick the same one); RuntimeError if there is
+    none. For a second fleet on a host, and for tests on a shared machine."""
     import random
 
     from mavlink_fleet.contract import Ports
 
+    if lo is None or hi is None:
+        lo, hi = default_offset_range()
     offsets = list(range(lo, hi))
     random.Random(seed).shuffle(offsets)
     for off in offsets:

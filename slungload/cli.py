@@ -221,6 +221,11 @@ def _cmd_soak(args: argparse.Namespace) -> int:
 
         summary = soak_fuzz(args.messages, out, rate_hz=args.rate, seed=args.seed,
                             mission=args.mission, log=say)
+    elif args.what == "autopilots":
+        from slungload.autopilot_soak import FLAVOURS, soak_autopilots
+
+        summary = soak_autopilots(out, mission=args.mission,
+                                  flavours=tuple(args.flavour or FLAVOURS), log=say)
     elif args.what == "forge":
         from slungload.forge_soak import soak_forge
 
@@ -325,8 +330,11 @@ def build_parser() -> argparse.ArgumentParser:
                                        "is lost), fuzz (random valid-CRC messages at every "
                                        "process of a flying fleet), forge (issue 13's forged "
                                        "packets unsigned, wrong-key and replayed at a signed "
-                                       "fleet: all counted, the flight the clean one)")
-    soak.add_argument("what", choices=["kill-gcs", "fuzz", "forge"])
+                                       "fleet: all counted, the flight the clean one), "
+                                       "autopilots (the mission through firmware-like "
+                                       "ArduPilot and PX4 stand-ins and through simple ones: "
+                                       "E_max within 0.1 m)")
+    soak.add_argument("what", choices=["kill-gcs", "fuzz", "forge", "autopilots"])
     soak.add_argument("--per-kind", type=int, default=10_000,
                       help="forge: datagrams of each kind, unsigned and wrong-key each "
                            "(default 10,000)")
@@ -338,7 +346,10 @@ def build_parser() -> argparse.ArgumentParser:
     soak.add_argument("--rate", type=float, default=1000.0,
                       help="fuzz: datagrams a second (default 1000)")
     soak.add_argument("--mission", default="paper-obstacles",
-                      help="fuzz, forge: the mission flown (built-in name or TOML file)")
+                      help="fuzz, forge, autopilots: the mission flown (built-in name or TOML "
+                           "file)")
+    soak.add_argument("--flavour", choices=["ardupilot", "px4"], action="append",
+                      help="autopilots: only this stand-in (repeatable; default both)")
     soak.add_argument("--seed", type=int, help="seed of the kill times")
     soak.add_argument("--out", help="where the runs go (default runs/soak-WHAT-TIME)")
     soak.add_argument("--json", action="store_true", help="one JSON object on stdout")

@@ -40,6 +40,7 @@ import numpy as np
 from common.geodetic import GeodeticOrigin
 from mavlink_fleet import contract, vehicle_report
 from mavlink_fleet.contract import mavlink
+from onboard.autopilot_clock import BootClock
 from slungload.processes.autopilot_session import (
     Altitude,
     AutopilotHeartbeat,
@@ -88,8 +89,9 @@ class AutopilotLink:
         self.mission_origin = mission_origin
         self.ekf_origin: GeodeticOrigin | None = None
         self.offset_ned_m = np.zeros(3)  # the EKF origin in the mission frame, m
-        # mission time - its time_boot_ms (s), from its SYSTEM_TIME; None: not yet known
-        self.boot_offset_s: float | None = None
+        # mission time - its time_boot_ms (s), from its SYSTEM_TIME (filtered: strays left
+        # out, steps confirmed, a reboot taken at once)
+        self.boot_clock = BootClock()
         self.told: list[Tell] = []  # for the ground station (the onboard sends them on)
         self.acks: list[tuple[int, int]] = []
         # the autopilot takes a velocity + acceleration setpoint: PX4 does, ArduCopter from 4.1
@@ -125,25 +127,35 @@ class AutopilotLink:
         return local_ned_m + self.offset_ned_m
 
     @property
+    def boot_offset_s(self) -> float | None:
+        """Mission time - its time_boot_ms (s); None until its SYSTEM_TIME came."""
+        return self.boot_clock.offset_s
+
+    @property
     def clock_known(self) -> bool:
-        return self.boot_offset_s is not None
+        return self.boot_clock.known
 
     def mission_time_s(self, time_boot_ms: int) -> float:
         """The mission-clock time of one of the autopilot's time_boot_ms (as it is until its
         SYSTEM_TIME placed its clock)."""
-        return time_boot_ms * 1e-3 + (self.boot_offset_s or 0.0)
+        return time_boot_ms * 1e-3 + (self.boot_clock.offset_s or 0.0)
 
     def _take_clock(self, time_unix_usec: int, time_boot_ms: int) -> bool:
         """Its SYSTEM_TIME: its boot on the mission clock (GPS time - the mission's epoch);
         False without a GPS time."""
         if time_unix_usec <= 0:
             return False
-        offset = (time_unix_usec * 1e-6 - contract.MISSION_EPOCH_UNIX_S) - time_boot_ms * 1e-3
-        if self.boot_offset_s is None or abs(offset - self.boot_offset_s) > 0.01:
+        change = self.boot_clock.take(time_unix_usec * 1e-6, time_boot_ms * 1e-3,
+                                      contract.MISSION_EPOCH_UNIX_S)
+        if change is not None:
+            offset = change.offset_s
+            was = ("" if change.before_s is None else
+                   f", was {change.before_s:.3f} s: its clock "
+                   + ("restarted (a reboot)" if change.why == "reboot" else "stepped"))
             # (+ 0.0: no "-0.0" for a vehicle booted with the mission clock)
-            self.log(f"autopilot clock: its time_boot_ms 0 is mission time {round(offset, 3) + 0.0:.3f} s "
-                     f"(booted {round(-offset, 3) + 0.0:.1f} s before the mission clock's 0)")
-        self.boot_offset_s = offset
+            self.log(f"autopilot clock: its time_boot_ms 0 is mission time "
+                     f"{round(offset, 3) + 0.0:.3f} s (booted {round(-offset, 3) + 0.0:.1f} s "
+                     f"before the mission clock's 0{was})")
         return True
 
     # -- messages in ----------------------------------------------------------------------------

@@ -249,6 +249,10 @@ class StandinCounts:
     setpoints_ignored: int = 0  # not in its velocity mode, or a mask it drops
     setpoints_with_yaw: int = 0  # a heading commanded
     setpoints_after_rc_switch: int = 0
+    # ... of them, those sent while it was out of its velocity mode (before a take-back)
+    setpoints_switched_away: int = 0
+    last_setpoint_switched_away_s: float | None = None
+    back_in_velocity_mode_s: float | None = None  # a take-back after the switch: when
     first_flown_s: float | None = None  # when its onboard's setpoints first flew it
     rc_switched_at_s: float | None = None
     last_setpoint_s: float = -math.inf
@@ -385,6 +389,9 @@ class StandinAutopilot:
         c = self.counts
         if self.rc_switched:
             c.setpoints_after_rc_switch += 1
+            if not self.in_velocity_mode:
+                c.setpoints_switched_away += 1
+                c.last_setpoint_switched_away_s = t
         if self.flavour is Flavour.ARDUPILOT:
             if not self.in_velocity_mode:  # GCS_Mavlink: "exit if vehicle is not in Guided mode"
                 c.setpoints_ignored += 1
@@ -431,6 +438,8 @@ class StandinAutopilot:
                          "not available")
                 return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         self._enter_mode(custom_mode)
+        if self.rc_switched and custom_mode == self._velocity_mode:
+            self.counts.back_in_velocity_mode_s = t  # taken back after its pilot's switch
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _enter_mode(self, custom_mode: int) -> None:

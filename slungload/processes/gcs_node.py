@@ -46,6 +46,7 @@ LANDED_M = 0.1  # a UAV this close above the landing altitude is down (the physi
 LANDING_SPARE_S = 30.0  # simulated s beyond the descent's own time before it is given up
 RETURN_BRAKE_S = 3.0  # simulated s the fleet holds before it returns (a hold settles in 3 s)
 COMMAND_RETRY_S = 0.5  # an unacknowledged command (ARM, MISSION_START, disarm) is re-sent
+TAKE_BACK_TIMEOUT_S = 10.0  # a stopped onboard asked to take its vehicle back: asked this long
 DISARM_TIMEOUT_S = 5.0  # the end of the mission: disarm acknowledgements waited for this long
 BEFORE_START_SAMPLES = 2000  # payload samples kept from before the start (~10 s at 200 Hz)
 PHYSICS = "physics"
@@ -243,6 +244,9 @@ class GroundStation:
                                  {PHYSICS: mission.failsafe.state_timeout_s})
         self._last_beat = -1.0
         self.rejoining: dict[int, float] = {}  # onboard -> wall time of the last (re)send
+        # stopped onboards a peer asked to take their vehicles back: onboard -> (first, last
+        # ARM sent, wall s); re-sent until it leaves "stopped" or TAKE_BACK_TIMEOUT_S
+        self.taking_back: dict[int, tuple[float, float]] = {}
         self.disarmed: set[int] = set()
         self.physics_lost = False
         self.abort_reason: str | None = None  # the mission ended for want of a peer
@@ -322,7 +326,10 @@ class GroundStation:
         (as when an onboard is lost); continue: the mission goes on from where the payload is.
         Commands (COMMAND_LONG): DO_PAUSE_CONTINUE (0 hold, 1 continue); DO_SET_MODE to PX4's
         Hold (AUTO/LOITER, MAVSDK's ``hold()``), or to Mission (AUTO/MISSION) or Offboard
-        (continue); MISSION_START (continue). Taken only from a peer that has sent a ground
+        (continue); MISSION_START (continue). An ARM to a UAV whose onboard has stopped (its
+        autopilot refused, disarmed, or its pilot switched its mode) asks that onboard to take
+        its vehicle back (its pre-flight again: mode, arm; then it rejoins the mission); only
+        then is a stopped vehicle flown again. Taken only from a peer that has sent a ground
         station's HEARTBEAT (MAV_TYPE_GCS, as QGroundControl and MAVSDK do), else DENIED.
         Returns whether ``msg`` was one (and is answered)."""
         if msg.get_type() != "COMMAND_LONG" or not (
@@ -340,6 +347,10 @@ class GroundStation:
             want = "return"
         elif command == mavlink.MAV_CMD_NAV_LAND:
             want = "land"
+        elif (command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and p[0] == 1.0
+              and 1 <= target <= self.m
+              and self.process_state.get(f"onboard {target}") == STOPPED):
+            want = "take back"
         elif command == mavlink.MAV_CMD_DO_SET_MODE and None not in p:
             main, sub = int(p[1]), int(p[2])  # PX4's custom main and sub mode
             if (main, sub) == (4, 3):
@@ -372,6 +383,13 @@ class GroundStation:
                 self._return_to_launch(f"{peer[0]}.{peer[1]}")
             elif want == "land":
                 self._land(f"the ground station {peer[0]}.{peer[1]}")
+            elif want == "take back" and target not in self.taking_back:
+                now = time.monotonic()
+                self.taking_back[target] = (now, -1.0)
+                self.events.write("take_back", sim_s=self.sim_time_s, process=f"onboard {target}",
+                                  peer=f"{peer[0]}.{peer[1]}")
+                log(f"the ground station {peer[0]}.{peer[1]} asks onboard {target} to take its "
+                    "vehicle back")
         mav = self.link.mav
         if target == contract.SYS_GCS:
             self.link.send(mav.command_ack_encode(command, result, 0, 0, *peer), self._last_addr)
@@ -489,6 +507,9 @@ class GroundStation:
         if self.flying and not self.over and i in self.started:
             self._pause(f"onboard {i} stopped: {why}")
         self.ready.discard(i)
+        # no rejoin's ARM goes to it any more: a stopped onboard would take that as the
+        # ground station asking for its vehicle again (only a peer's ARM does: _fleet_command)
+        self.rejoining.pop(i, None)
 
     def _process_state(self, name: str, status: int) -> None:
         state = STATE_NAMES.get(status, f"status {status}")
@@ -792,6 +813,21 @@ class GroundStation:
             self._command(i, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
             self._command(i, mavlink.MAV_CMD_MISSION_START)
 
+    def _ask_back(self) -> None:
+        """ARM to each stopped onboard a peer asked to take its vehicle back, re-sent every
+        COMMAND_RETRY_S until it says it is no longer stopped (its pre-flight runs: BOOT, then
+        as a restarted onboard it rejoins) or TAKE_BACK_TIMEOUT_S passed."""
+        now = time.monotonic()
+        for i, (first, last) in list(self.taking_back.items()):
+            if self.process_state.get(f"onboard {i}") != STOPPED:
+                del self.taking_back[i]  # it took the request
+            elif now - first > TAKE_BACK_TIMEOUT_S:
+                del self.taking_back[i]
+                log(f"onboard {i} did not take its vehicle back in {TAKE_BACK_TIMEOUT_S:g} s")
+            elif now - last >= COMMAND_RETRY_S:
+                self.taking_back[i] = (first, now)
+                self._command(i, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
     def _status(self, force: bool = False) -> None:
         """STATUSTEXT "mission: <state>[: reason]" to the viewers (1 Hz, and on changes)."""
         now = time.monotonic()
@@ -1008,6 +1044,7 @@ class GroundStation:
             self._pump(0.1)
             self._status()
             self._rejoin()
+            self._ask_back()
             self._abort_for_lost_onboards()
             self._hold_or_continue()
             self._resend_newest()

@@ -186,6 +186,7 @@ class OnboardNode:
                 # asks for the vehicle again, and only then is it taken back
                 log(self.id, "the ground station asks for the vehicle again: pre-flight")
                 self.autopilot.take_back()
+                self._heartbeat(force=True)  # no longer stopped: said at once
             elif cmd.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
                 self.armed = cmd.param1 > 0.5
                 if not self.armed:
@@ -302,6 +303,8 @@ class OnboardNode:
                 log(self.id, f"out of the mission at t = {self._last_t:.2f} s: "
                     f"{ap.session.reason}")
             self.started = False  # its vehicle is its autopilot's (or its pilot's) now
+            # the way-points of the mission it left: a take-back rejoins with a new window
+            self.buffer.clear()
             self._heartbeat(force=True)
         elif not ap.stopped:
             self._stop_said = False

@@ -36,10 +36,11 @@ def short_mission_file(directory: Path, goal_ne_m: tuple[float, float] = SHORT_G
     return path
 
 
-def free_offset(n_uavs: int = 4, lo: int = 100, hi: int = 400) -> int:
+def free_offset(n_uavs: int = 4) -> int:
     """A ``--port-offset`` whose every UDP port of a fleet of ``n_uavs`` is free on 127.0.0.1
-    right now, so that a test fleet does not meet another test run's fleet on this host."""
-    return transport.free_port_offset(n_uavs, lo, hi)
+    right now, so that a test fleet does not meet another test run's fleet on this host (each
+    parallel test worker looks in a range of its own: tests/conftest.py)."""
+    return transport.free_port_offset(n_uavs)
 
 
 def events(run_dir: Path) -> list[dict]:

@@ -17,6 +17,9 @@ import pytest
 from sitl_helpers import HOP_GOAL_NE_M, events, free_offset, short_mission_file
 from waiting import wait_until
 
+from mavlink_fleet import contract, transport
+from mavlink_fleet.contract import mavlink
+
 os.environ.setdefault("MAVLINK20", "1")
 
 pytestmark = pytest.mark.slow
@@ -61,16 +64,49 @@ def test_a_refused_arm_ends_the_preflight_with_the_autopilots_reason_at_the_gcs(
     assert not [e for e in evs if e["event"] == "fleet_ready"]  # nothing was started
 
 
+def _peer_asks_back(offset: int, target: int, deadline_s: float) -> tuple[int, float]:
+    """As QGroundControl's Arm on vehicle ``target``: a peer ground station on the forward port
+    (14550 + offset) says it is one (HEARTBEAT MAV_TYPE_GCS) and sends ARM to target.1 until
+    that vehicle's answer comes; returns (its MAV_RESULT, the wall time it was first sent)."""
+    peer = transport.Link(contract.PORT_GCS_FORWARD + offset, src_system=245, src_component=190)
+    try:
+        gcs = wait_until(lambda: next((addr for m, addr, _ in peer.poll(0.2)
+                                       if m.get_srcSystem() == contract.SYS_GCS), None),
+                         deadline_s, "nothing from the ground station on the forward port")
+        peer.send(peer.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                            mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4), gcs)
+        first = time.time()
+        sent = [0.0]
+
+        def answered():
+            if time.monotonic() - sent[0] > 1.0:
+                sent[0] = time.monotonic()
+                peer.send(peer.mav.command_long_encode(
+                    target, contract.COMP_AUTOPILOT, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                    1, 0, 0, 0, 0, 0, 0), gcs)
+            return next((m.result for m, _, _ in peer.poll(0.1)
+                         if m.get_type() == "COMMAND_ACK" and m.target_system == 245
+                         and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM), None)
+
+        return wait_until(answered, deadline_s, "the peer's ARM was never answered"), first
+    finally:
+        peer.close()
+
+
 def test_a_pilots_mode_switch_mid_flight_is_reported_within_1_s_and_the_stream_stops(
         tmp_path):
     """UAV 1's (ArduPilot) pilot switches it to LOITER 6 s after its onboard's setpoints first
     flew it (the hop's mission is under way by then): its onboard stops streaming at once and
     says so; the ground station holds the fleet (the others hold where they are) within 1 s,
-    and no one takes UAV 1 back unasked."""
+    and no one takes UAV 1 back unasked (5 s of wall time watched). Then a peer ground station
+    asks for it (ARM to vehicle 1, as QGroundControl's Arm): its onboard takes it back (GUIDED
+    again, already armed and in the air: no second ARM, no take-off), rejoins, the fleet goes
+    on and the mission completes."""
     mission = short_mission_file(tmp_path, HOP_GOAL_NE_M)
     out = tmp_path / "switch"
+    offset = free_offset()
     proc = subprocess.Popen([*CLI, "sitl", "--mission", str(mission), "--lockstep", "--no-web",
-                             "--out", str(out), "--port-offset", str(free_offset()),
+                             "--json", "--out", str(out), "--port-offset", str(offset),
                              "--autopilot-standin", "mixed", "--standin-rc-switch", "1@6"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -84,9 +120,14 @@ def test_a_pilots_mode_switch_mid_flight_is_reported_within_1_s_and_the_stream_s
         held_until = pause["wall_unix_s"] + 5.0
         wait_until(lambda: proc.poll() is None and time.time() > held_until, 60.0,
                    "the fleet did not stay up for the held window")
+        held = [e for e in events(out) if e["event"] in ("mission_continued", "rejoined")]
+        result, asked_wall = _peer_asks_back(offset, 1, 120.0)
+        stdout, stderr = proc.communicate(timeout=RUN_S)
     finally:
-        proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=120)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=120)
+    print(stderr[-2000:])
     stats = _stats(out)
     ap = stats["standin"][0]
     evs = events(out)
@@ -96,19 +137,32 @@ def test_a_pilots_mode_switch_mid_flight_is_reported_within_1_s_and_the_stream_s
             and e["text"].startswith("stopped: ")]
     print(f"UAV 1 switched at t = {switch_sim:.2f} s; the ground station held the fleet at "
           f"t = {pause['sim_s']:.2f} s ({pause['sim_s'] - switch_sim:.2f} s of simulation, "
-          f"{pause['wall_unix_s'] - switch_wall:.2f} s of wall time later): {pause['reason']}; "
-          f"UAV 1's last setpoint at t = {ap['last_setpoint_s']:.2f} s, "
-          f"{ap['setpoints_after_rc_switch']} after the switch")
+          f"{pause['wall_unix_s'] - switch_wall:.2f} s of wall time later): {pause['reason']}")
     assert started and started[0]["sim_s"] < switch_sim  # mid-flight: the mission was flying
-    assert ap["rc_switched"] and ap["custom_mode"] == 5  # LOITER, and still: not taken back
+    assert ap["rc_switched"]
     assert pause["reason"].startswith("onboard 1 stopped: its mode changed to LOITER")
     assert said and said[0]["text"].startswith("stopped: its mode changed to LOITER")
     assert 0.0 <= pause["sim_s"] - switch_sim <= 1.0
     assert pause["wall_unix_s"] - switch_wall <= 1.0
-    # the stream stopped: the last setpoint within 1 s of the switch, none in the held 5 s
-    assert ap["last_setpoint_s"] - switch_sim <= 1.0
-    assert ap["setpoints_after_rc_switch"] <= 50
-    assert not [e for e in evs if e["event"] == "mission_continued"]  # held all the window
-    for other in stats["standin"][1:]:  # the others held, armed, in their velocity mode
+    # the stream stopped: out of GUIDED, the last setpoint within 1 s of the switch (a few
+    # in flight when it was noticed), none after; the fleet held all the window
+    assert ap["last_setpoint_switched_away_s"] - switch_sim <= 1.0
+    assert ap["setpoints_switched_away"] <= 50
+    assert not held
+    # taken back only when asked, then flown to the end
+    assert result == mavlink.MAV_RESULT_ACCEPTED
+    back = [e for e in evs if e["event"] == "take_back"]
+    assert len(back) == 1 and back[0]["wall_unix_s"] >= asked_wall - 1e-3
+    rejoined = [e for e in evs if e["event"] == "rejoined" and e["process"] == "onboard 1"]
+    continued = [e for e in evs if e["event"] == "mission_continued"]
+    assert rejoined and continued and continued[0]["wall_unix_s"] >= rejoined[0]["wall_unix_s"]
+    assert ap["custom_mode"] == 4 and ap["armed"]  # GUIDED again, armed all along
+    assert ap["back_in_velocity_mode_s"] > pause["sim_s"]
+    assert ap["commands"].get(ARM) == 1 and ap["takeoffs"] == 1  # one ARM, one take-off
+    over = [e for e in evs if e["event"] == "mission_over"]
+    assert proc.returncode == 0 and over and over[-1]["completed"] is True, over
+    result_json = json.loads(stdout)
+    print(f"completed: E_max {result_json['e_max_m']:.3f} m")
+    for other in stats["standin"][1:]:  # the others held and went on, in their velocity mode
         assert other["armed"] and not other["rc_switched"]
         assert other["custom_mode"] in (4, 6 << 16)

@@ -159,3 +159,73 @@ def test_px4_land_and_return_modes_are_the_fleet_commands(mode):
             assert gs.landing_since is not None
         else:
             assert gs.return_goal_ne_m is not None and gs.paused  # braking before it returns
+
+
+def _arm(peer, target: int):
+    return peer.mav.command_long_encode(target, contract.COMP_AUTOPILOT,
+                                        mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                        1, 0, 0, 0, 0, 0, 0)
+
+
+def _arms_to(ear: _Ear) -> int:
+    return sum(m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+               and m.param1 == 1.0 and m.get_srcSystem() == contract.SYS_GCS for m in ear.read())
+
+
+def test_a_stopped_onboard_is_asked_back_only_by_a_peers_arm():
+    """Issue 17: onboard 2's autopilot left its velocity mode mid-flight (HEARTBEAT EMERGENCY).
+    The ground station holds the fleet and sends it nothing that would take the vehicle back
+    (its rejoin's ARM, meant for a restarted onboard, included). A peer's ARM to UAV 2 is
+    answered ACCEPTED as vehicle 2, and the ground station asks onboard 2 (ARM, re-sent until
+    it is no longer stopped); an ARM to a UAV that is not stopped goes on to its autopilot."""
+    with _flying("paper-obstacles") as (gs, physics, onboards, peer):
+        onboard_2 = transport.Link(0, src_system=2, src_component=contract.COMP_ONBOARD)
+        beat = lambda state: onboard_2.send(contract.heartbeat(  # noqa: E731
+            onboard_2.mav, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
+            state=state), ("127.0.0.1", gs.link.port))
+        gs.onboard[2] = ("127.0.0.1", onboard_2.port)  # where onboard 2 is (its heartbeats)
+        gs.rejoining[2] = -1.0  # as if it had just been restarted (its rejoin would ARM it)
+        onboard_2.send(onboard_2.mav.statustext_encode(
+            mavlink.MAV_SEVERITY_CRITICAL, b"stopped: its mode changed to LOITER", 1, 0),
+            ("127.0.0.1", gs.link.port))
+        beat(mavlink.MAV_STATE_EMERGENCY)
+        _pump_until(gs, lambda: gs.process_state.get("onboard 2") == "stopped",
+                    "onboard 2's stop was not heard")
+        assert gs.paused and 2 not in gs.rejoining
+        quiet_until = time.monotonic() + 2.0  # four retry periods: nothing may ARM it
+        while time.monotonic() < quiet_until:
+            gs._pump(0.02)
+            gs._rejoin()
+            gs._ask_back()
+            gs._hold_or_continue()
+        heard_2 = [m for m, _, _ in onboard_2.poll(0.0)]
+        assert not [m for m in heard_2 if m.get_type() == "COMMAND_LONG"
+                    and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+        _send(peer, gs, peer.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+        _send(peer, gs, _arm(peer, 3))  # not stopped: its autopilot answers it
+        _pump_until(gs, lambda: any(m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 245
+                                    for m in physics.read()), "the ARM to 3 was not routed on")
+        assert not _answers(physics) and not gs.taking_back
+        _send(peer, gs, _arm(peer, 2))
+        _pump_until(gs, lambda: _answers(physics), "the ARM to 2 was not answered")
+        ack = _answers(physics)[-1]
+        assert (ack.command, ack.result, ack.result_param2) == (
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_ACCEPTED, 2)
+        arms = []
+
+        def asked_twice() -> bool:
+            gs._pump(0.02)
+            gs._ask_back()
+            arms.extend(m for m, _, _ in onboard_2.poll(0.0) if m.get_type() == "COMMAND_LONG"
+                        and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+            return len(arms) >= 2
+
+        _pump_until(gs, asked_twice, "onboard 2 was not asked (again) for its vehicle")
+        assert all(m.param1 == 1.0 and m.get_srcSystem() == contract.SYS_GCS for m in arms)
+        beat(mavlink.MAV_STATE_BOOT)  # it took it: its pre-flight runs
+        _pump_until(gs, lambda: gs.process_state.get("onboard 2") == "boot",
+                    "onboard 2's pre-flight was not heard")
+        gs._ask_back()
+        assert not gs.taking_back and 2 in gs.rejoining  # from here it rejoins, as on a restart
+        onboard_2.close()

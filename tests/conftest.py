@@ -1,0 +1,20 @@
+"""Shared by every test directory: parallel workers (pytest-xdist, ``-n 2``) each look for free
+fleet port offsets in a range of their own (``transport.default_offset_range``, inherited by
+every process a test launches), so that two workers' fleets never overlap between one picking
+its ports and binding them."""
+
+from __future__ import annotations
+
+import os
+
+from mavlink_fleet import transport
+
+OFFSET_RANGE_STRIDE = 2000  # > the span of one fleet's ports (14550 .. 14800 + 64)
+
+
+def pytest_configure(config) -> None:  # noqa: ARG001
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if worker.startswith("gw") and worker[2:].isdigit() and transport.OFFSETS_ENV not in os.environ:
+        k = int(worker[2:])
+        lo = 100 + OFFSET_RANGE_STRIDE * k
+        os.environ[transport.OFFSETS_ENV] = f"{lo}-{lo + 300}"
