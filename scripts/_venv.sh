@@ -25,7 +25,7 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     echo "[1/2] upgrading pip" >&2
     .venv/bin/python -m pip install -q --upgrade pip >&2
     echo "[2/2] pip install -e .[test,sweep]: numpy, scipy, numba, cvxpy, clarabel, pymavlink," \
-         "viser, matplotlib, pymap3d, dask; for the tests pytest, hypothesis, ruff, playwright," \
+         "viser, matplotlib, pymap3d, dask; for the tests pytest, pytest-xdist, hypothesis, ruff, playwright," \
          "MAVProxy, mavsdk, import-linter" >&2
     _still_installing &
     ticker=$!

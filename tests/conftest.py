@@ -1,7 +1,9 @@
-"""Shared by every test directory: parallel workers (pytest-xdist, ``-n 2``) each look for free
-fleet port offsets in a range of their own (``transport.default_offset_range``, inherited by
-every process a test launches), so that two workers' fleets never overlap between one picking
-its ports and binding them."""
+"""Shared by every test directory. The suite runs on two workers (pytest-xdist, ``-n 2``,
+scripts/test.sh): each looks for free fleet port offsets in a range of its own
+(``transport.default_offset_range``, inherited by every process a test launches), so that two
+workers' fleets never overlap between one picking its ports and binding them; and the slow
+tests (SITL fleets, browsers) are handed out first, so that the short ones fill the gaps at the
+end instead of one worker finishing a long fleet alone."""
 
 from __future__ import annotations
 
@@ -18,3 +20,7 @@ def pytest_configure(config) -> None:  # noqa: ARG001
         k = int(worker[2:])
         lo = 100 + OFFSET_RANGE_STRIDE * k
         os.environ[transport.OFFSETS_ENV] = f"{lo}-{lo + 300}"
+
+
+def pytest_collection_modifyitems(config, items) -> None:  # noqa: ARG001
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: slow first

@@ -467,9 +467,9 @@ def main_onboard(args) -> int:
         log(i, f"refused {n} x {why}")
     if node.physics_lost:
         return 3
-    log(i, f"done: {node.outer.mpc.soft_steps} soft, {node.outer.mpc.fallback_steps} "
+    log(i, f"done: {node.soft_steps} soft, {node.fallback_steps} "
         f"fallback MPC steps, {node.late_waypoints} late way-points, "
-        f"{node.buffer.missing} way-point slots held (not yet arrived)")
+        f"{node.missing_slots} way-point slots held (not yet arrived)")
     if node.worker is not None:
         log(i, f"outer loop in a background thread (nice +{node.worker.nice}: "
             f"{'yes' if node.worker.lowered else 'not available'}): {node.worker.skipped} "

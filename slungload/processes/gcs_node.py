@@ -485,6 +485,8 @@ class GroundStation:
                         and ack.result == mavlink.MAV_RESULT_ACCEPTED):
                     self.started.add(ack.system)
                     if self.rejoining.pop(ack.system, None) is not None:
+                        # a paused fleet: it holds with the others (the pause again, to it)
+                        self._pause_acked.discard(ack.system)
                         # started: it flies (its next HEARTBEAT, up to 1 s of wall time away,
                         # would say so too late for a paused mission in a fast lockstep)
                         self._process_state(f"onboard {ack.system}", mavlink.MAV_STATE_ACTIVE)
@@ -496,7 +498,8 @@ class GroundStation:
                     self.disarmed.add(ack.system)
                 elif ack.command == mavlink.MAV_CMD_NAV_LAND and self.landing_since is not None:
                     self._land_acked.add(ack.system)
-                elif ack.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE and self.paused:
+                elif (ack.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE and self.paused
+                      and ack.result == mavlink.MAV_RESULT_ACCEPTED):
                     self._pause_acked.add(ack.system)
 
     def _onboard_stopped(self, i: int) -> None:
@@ -738,7 +741,11 @@ class GroundStation:
     def _hold_or_continue(self) -> None:
         if not self.paused or self.landing_since is not None:
             return
+        # whole: every onboard back and holding (one that rejoined during the pause holds too
+        # before the fleet goes on: the way-points of the old clock it was given are dropped
+        # only by the pause, and they would block the new clock's, slot for slot)
         whole = (len(self.started) == self.m and not self.rejoining and not self.user_hold
+                 and self.started <= self._pause_acked
                  and self.sim_time_s >= self._brake_until_s
                  and not any(self.liveness.is_lost(f"onboard {i}")
                              or self.process_state.get(f"onboard {i}") in ("boot", "standby",
@@ -800,16 +807,28 @@ class GroundStation:
                 return
 
     def _rejoin(self) -> None:
-        """A restarted onboard: its window of way-points (from the current instant on), ARM
-        and MISSION_START, re-sent every COMMAND_RETRY_S until it acknowledges the start."""
+        """A restarted (or taken back) onboard: its window of way-points (from the current
+        instant on), ARM and MISSION_START, re-sent every COMMAND_RETRY_S until it acknowledges
+        the start. The fleet paused, the window holds it where it is (the planned way-points
+        ahead of the standing reference are where the fleet is not going now); the pause then
+        reaches it too, and the mission goes on for all at once."""
         now = time.monotonic()
+        dt, n = self.mission.mpc.dt_s, self.mission.mpc.horizon
         for i, last in list(self.rejoining.items()):
             if now - last < COMMAND_RETRY_S or i not in self.onboard:
                 continue
             self.rejoining[i] = now
-            k_now = max(self._next_k - 1, 0)
-            for k in range(k_now, self._next_k + self.mission.mpc.horizon):
-                self._send_waypoint(self.source.at(k), [i], forward=False)
+            here = self._latest_uav.get(i - 1)
+            if self.paused and here is not None:
+                t0 = math.ceil(self.sim_time_s / dt) * dt
+                for j in range(n):
+                    self.link.send(contract.waypoint(self.link.mav, t0 + j * dt, i, here[:2],
+                                                     self.mission.flight.altitude_m),
+                                   self.onboard[i])
+            else:
+                k_now = max(self._next_k - 1, 0)
+                for k in range(k_now, self._next_k + n):
+                    self._send_waypoint(self.source.at(k), [i], forward=False)
             self._command(i, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
             self._command(i, mavlink.MAV_CMD_MISSION_START)
 

@@ -60,11 +60,12 @@ class OnboardNode:
         self.altitude_m = altitude_m
         self.gravity_m_s2 = gravity_m_s2
         # not lockstep: the outer loop solves in the background, the inner loop keeps its clock
-        self.control = ControlLoop(mpc, inner, vehicle, 1, altitude_m=altitude_m,
-                                   gravity_m_s2=gravity_m_s2, background=not lockstep)
+        self.lockstep = lockstep
+        self.control = self._new_control()
+        # MPC counters and missing way-point slots of the controls a take-back replaced
+        self._earlier = (0, 0, 0)
         self.physics = physics_addr
         self.gcs = gcs_addr
-        self.lockstep = lockstep
         self.wait_s = waypoint_wait_s
         self.armed = False
         self.started = False
@@ -101,6 +102,37 @@ class OnboardNode:
         self.refusals = inbound.Refusals()  # messages refused, by reason
         self._stop_said = False  # the autopilot session's stop told the ground station
         self._text_id = 0  # of its last long STATUSTEXT (chunked)
+
+    def _new_control(self) -> ControlLoop:
+        mpc, inner, vehicle = self._loop_args
+        return ControlLoop(mpc, inner, vehicle, 1, altitude_m=self.altitude_m,
+                           gravity_m_s2=self.gravity_m_s2, background=not self.lockstep)
+
+    def _fresh_control(self) -> None:
+        """A control loop as a restarted onboard's (its vehicle was its autopilot's or its
+        pilot's for a while: the MPC's nominal state and tube, the integrators and the
+        way-points of the mission it left are void); its counters kept for the end."""
+        old = self.control
+        soft, fallback, missing = self._earlier
+        self._earlier = (soft + old.outer[0].mpc.soft_steps,
+                         fallback + old.outer[0].mpc.fallback_steps,
+                         missing + old.buffers[0].missing)
+        old.close()
+        self.control = self._new_control()
+        self.failsafe = GcsLossFailsafe(self.failsafe_params, self.altitude_m)
+        self._stepped = False
+
+    @property
+    def soft_steps(self) -> int:
+        return self._earlier[0] + self.outer.mpc.soft_steps
+
+    @property
+    def fallback_steps(self) -> int:
+        return self._earlier[1] + self.outer.mpc.fallback_steps
+
+    @property
+    def missing_slots(self) -> int:
+        return self._earlier[2] + self.buffer.missing
 
     @property
     def outer(self) -> OuterLoop:
@@ -200,8 +232,11 @@ class OnboardNode:
                     result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
             elif cmd.command == mavlink.MAV_CMD_DO_PAUSE_CONTINUE:
                 # 0: hold where it is (another UAV is lost), the way-points of the old clock
-                # forgotten; 1: go on, once the new way-points cover now (they resume it)
-                if cmd.param1 < 0.5 and self.started and self.failsafe.pause(self._last_pos[:2]):
+                # forgotten; 1: go on, once the new way-points cover now (they resume it). Not
+                # flying the mission (stopped, or not yet started) it holds nothing: not taken
+                if cmd.param1 < 0.5 and not self.started:
+                    result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+                elif cmd.param1 < 0.5 and self.failsafe.pause(self._last_pos[:2]):
                     self.buffer.clear()
                     self.control.hold_position(0, self.failsafe.hold_ne_m)
                     log(self.id, f"mission paused by the ground station at t = "
@@ -303,8 +338,8 @@ class OnboardNode:
                 log(self.id, f"out of the mission at t = {self._last_t:.2f} s: "
                     f"{ap.session.reason}")
             self.started = False  # its vehicle is its autopilot's (or its pilot's) now
-            # the way-points of the mission it left: a take-back rejoins with a new window
-            self.buffer.clear()
+            # a take-back rejoins as a restarted onboard: a new window, a new control loop
+            self._fresh_control()
             self._heartbeat(force=True)
         elif not ap.stopped:
             self._stop_said = False

@@ -17,7 +17,7 @@ import pytest
 from sitl_helpers import HOP_GOAL_NE_M, events, free_offset, short_mission_file
 from waiting import wait_until
 
-from mavlink_fleet import contract, transport
+from mavlink_fleet import contract, signing, transport
 from mavlink_fleet.contract import mavlink
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -64,11 +64,14 @@ def test_a_refused_arm_ends_the_preflight_with_the_autopilots_reason_at_the_gcs(
     assert not [e for e in evs if e["event"] == "fleet_ready"]  # nothing was started
 
 
-def _peer_asks_back(offset: int, target: int, deadline_s: float) -> tuple[int, float]:
-    """As QGroundControl's Arm on vehicle ``target``: a peer ground station on the forward port
-    (14550 + offset) says it is one (HEARTBEAT MAV_TYPE_GCS) and sends ARM to target.1 until
-    that vehicle's answer comes; returns (its MAV_RESULT, the wall time it was first sent)."""
-    peer = transport.Link(contract.PORT_GCS_FORWARD + offset, src_system=245, src_component=190)
+def _peer_asks_back(offset: int, key_file: Path, target: int,
+                    deadline_s: float) -> tuple[int, float]:
+    """As QGroundControl's Arm on vehicle ``target``: a peer ground station with the fleet's
+    signing key, on the forward port (14550 + offset), says it is one (HEARTBEAT MAV_TYPE_GCS)
+    and sends ARM to target.1 until that vehicle's answer comes; returns (its MAV_RESULT, the
+    wall time it was first sent)."""
+    peer = transport.Link(contract.PORT_GCS_FORWARD + offset, src_system=245, src_component=190,
+                          signing=signing.Signing(signing.read_key(key_file), link_id=7))
     try:
         gcs = wait_until(lambda: next((addr for m, addr, _ in peer.poll(0.2)
                                        if m.get_srcSystem() == contract.SYS_GCS), None),
@@ -84,11 +87,12 @@ def _peer_asks_back(offset: int, target: int, deadline_s: float) -> tuple[int, f
                 peer.send(peer.mav.command_long_encode(
                     target, contract.COMP_AUTOPILOT, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                     1, 0, 0, 0, 0, 0, 0), gcs)
-            return next((m.result for m, _, _ in peer.poll(0.1)
-                         if m.get_type() == "COMMAND_ACK" and m.target_system == 245
-                         and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM), None)
+            # (a list: MAV_RESULT_ACCEPTED is 0, which a wait would take for "not yet")
+            return [m.result for m, _, _ in peer.poll(0.1) if m.get_type() == "COMMAND_ACK"
+                    and m.target_system == 245
+                    and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM][:1]
 
-        return wait_until(answered, deadline_s, "the peer's ARM was never answered"), first
+        return wait_until(answered, deadline_s, "the peer's ARM was never answered")[0], first
     finally:
         peer.close()
 
@@ -121,7 +125,7 @@ def test_a_pilots_mode_switch_mid_flight_is_reported_within_1_s_and_the_stream_s
         wait_until(lambda: proc.poll() is None and time.time() > held_until, 60.0,
                    "the fleet did not stay up for the held window")
         held = [e for e in events(out) if e["event"] in ("mission_continued", "rejoined")]
-        result, asked_wall = _peer_asks_back(offset, 1, 120.0)
+        result, asked_wall = _peer_asks_back(offset, out / "signing.key", 1, 120.0)
         stdout, stderr = proc.communicate(timeout=RUN_S)
     finally:
         if proc.poll() is None:
@@ -162,7 +166,10 @@ def test_a_pilots_mode_switch_mid_flight_is_reported_within_1_s_and_the_stream_s
     over = [e for e in evs if e["event"] == "mission_over"]
     assert proc.returncode == 0 and over and over[-1]["completed"] is True, over
     result_json = json.loads(stdout)
-    print(f"completed: E_max {result_json['e_max_m']:.3f} m")
+    print(f"completed: E_max {result_json['e_max_m']:.3f} m (the hop undisturbed: ~0.1 m)")
+    # taken back it flies its slot again: the formation as before (a rejoin's window from the
+    # old clock flew UAV 1 3 m off its slot, E_max 3.1 m, before the paused fleet held it)
+    assert result_json["e_max_m"] < 0.3
     for other in stats["standin"][1:]:  # the others held and went on, in their velocity mode
         assert other["armed"] and not other["rc_switched"]
         assert other["custom_mode"] in (4, 6 << 16)

@@ -228,4 +228,18 @@ def test_a_stopped_onboard_is_asked_back_only_by_a_peers_arm():
                     "onboard 2's pre-flight was not heard")
         gs._ask_back()
         assert not gs.taking_back and 2 in gs.rejoining  # from here it rejoins, as on a restart
+        # its rejoin's window, the fleet held: where it is now, from the clock's next instant
+        # (not the planned way-points ahead of the standing reference, nor the old clock's)
+        here = np.array([12.5, 7.25, -10.0])
+        gs._latest_uav[1], gs.sim_time_s = here, 31.2
+        gs._rejoin()
+        wps = []
+        _pump_until(gs, lambda: wps.extend(
+            m for m, _, _ in onboard_2.poll(0.02)
+            if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED") or len(wps) >= gs.mission.mpc.horizon,
+            "onboard 2's rejoin window did not come")
+        dt = gs.mission.mpc.dt_s
+        assert [m.time_boot_ms for m in wps[:gs.mission.mpc.horizon]] == [
+            round((31.5 + j * dt) * 1e3) for j in range(gs.mission.mpc.horizon)]
+        assert all((m.x, m.y) == pytest.approx((12.5, 7.25)) for m in wps)
         onboard_2.close()
