@@ -150,7 +150,8 @@ def test_a_pilots_mode_switch_mid_flight_is_reported_within_1_s_and_the_stream_s
     assert pause["wall_unix_s"] - switch_wall <= 1.0
     # the stream stopped: out of GUIDED, the last setpoint within 1 s of the switch (a few
     # in flight when it was noticed), none after; the fleet held all the window
-    assert ap["last_setpoint_switched_away_s"] - switch_sim <= 1.0
+    last_away = ap["last_setpoint_switched_away_s"]  # None: not one reached it out of GUIDED
+    assert last_away is None or last_away - switch_sim <= 1.0
     assert ap["setpoints_switched_away"] <= 50
     assert not held
     # taken back only when asked, then flown to the end
