@@ -167,3 +167,20 @@ def test_free_port_offset_skips_a_fleet_that_is_there():
             free_port_offset(4, first, first + 1)
     finally:
         taken.close()
+
+
+@pytest.mark.parametrize("text,ok", [("5100-5400", True), ("", True), ("400-100", False),
+                                     ("100", False), ("a-b", False)])
+def test_free_port_offsets_come_from_the_range_the_environment_gives(monkeypatch, text, ok):
+    """$SLUNGLOAD_PORT_OFFSETS: each parallel test worker (or user of one host) its own range;
+    a malformed one is refused naming the variable."""
+    from mavlink_fleet import transport
+
+    monkeypatch.setenv(transport.OFFSETS_ENV, text)
+    if not ok:
+        with pytest.raises(ValueError, match="SLUNGLOAD_PORT_OFFSETS"):
+            transport.free_port_offset(4)
+        return
+    lo, hi = (5100, 5400) if text else (100, 400)
+    assert transport.default_offset_range() == (lo, hi)
+    assert all(lo <= transport.free_port_offset(4, seed=s) < hi for s in range(10))
