@@ -95,7 +95,10 @@ def least_norm_nonnegative(a: np.ndarray, b: np.ndarray, max_iter: int = 100) ->
         if np.linalg.norm(grad) <= 1e-12 * scale:
             break
         nxt = _line_search(w, c, nu, grad, _newton_direction(w, nu, grad))
-        if np.array_equal(nxt, nu):  # no progress left in floating point: the caller judges
+        # no progress left in floating point (the set of pulling wires found, the gradient at
+        # its rounding floor: in the scaled form that floor is 1/S larger, e.g. two wires all
+        # but antiparallel under near-vertical others): the caller judges the residual in N
+        if np.linalg.norm(nxt - nu) <= 1e-14 * max(1.0, float(np.linalg.norm(nu))):
             break
         nu = nxt
     else:

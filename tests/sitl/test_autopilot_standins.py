@@ -168,9 +168,10 @@ def test_a_pilots_mode_switch_mid_flight_is_reported_within_1_s_and_the_stream_s
     assert proc.returncode == 0 and over and over[-1]["completed"] is True, over
     result_json = json.loads(stdout)
     print(f"completed: E_max {result_json['e_max_m']:.3f} m (the hop undisturbed: ~0.1 m)")
-    # taken back it flies its slot again: the formation as before (a rejoin's window from the
-    # old clock flew UAV 1 3 m off its slot, E_max 3.1 m, before the paused fleet held it)
-    assert result_json["e_max_m"] < 0.3
+    # taken back it flies its slot again (a rejoin's window from the old clock flew UAV 1 3 m
+    # off its slot, E_max 3.1 m, before the held fleet held it too); the stop itself swings
+    # the load: E_max 0.18 m on a quiet host, 0.32 m beside two CPU burners and another test
+    assert result_json["e_max_m"] < 0.5
     for other in stats["standin"][1:]:  # the others held and went on, in their velocity mode
         assert other["armed"] and not other["rc_switched"]
         assert other["custom_mode"] in (4, 6 << 16)

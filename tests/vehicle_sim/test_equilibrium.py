@@ -307,3 +307,22 @@ def test_inconsistent_snapshots_are_refused():
         world.reset(dataclasses.replace(snap, wire_taut=taut))
     with pytest.raises(ValueError, match="whole number of physics steps"):
         world.reset(dataclasses.replace(snap, time_s=snap.time_s + 1e-4))
+
+
+@pytest.mark.parametrize("eps_rad", np.linspace(-1e-8, 1e-8, 41))
+def test_least_norm_tensions_where_three_uavs_share_a_bearing_opposite_a_fourth(eps_rad):
+    """A case hypothesis found (a fresh clone's suite, this stop): seven UAVs 1.8 mm from the
+    payload's vertical on 9 m wires, three at one bearing and one all but opposite them. The
+    Newton iteration found the pulling wires but its gradient, in the scaled form, stood at a
+    rounding floor above its tolerance: it gave up (at 3 of these 41 bearings), and the
+    tensions fell back to nnls's, an equilibrium but not the least-norm one (|T|^2 432.8
+    instead of 288.5 N^2)."""
+    cfg = _config(7, 1.0, 3.0, 9.0)
+    angles = np.array([3 * math.pi / 4] * 3 + [3.55889717, 5.1875, 5.18057733, 7 * math.pi / 4])
+    angles[:3] += eps_rad
+    start = formation_initial_state(cfg, radius_m=0.0018, angles_rad=angles)
+    tension = static_wire_tensions_n(cfg, start)
+    assert np.all(tension >= 0.0)
+    assert _best_nonnegative_residual_n(cfg, start) <= RESIDUAL_TOL_N
+    assert tension @ tension <= _least_norm_sq(cfg, start) * (1 + 1e-6) + 1e-9
+    assert tension[:3] == pytest.approx([tension[0]] * 3, rel=1e-9)  # one bearing, one share
