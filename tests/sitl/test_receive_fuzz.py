@@ -141,9 +141,18 @@ def test_an_onboard_survives_anything_its_peers_could_send(onboard, data):
         if s is not None:
             assert all(np.isfinite(v).all() for v in (s.position_ned_m, s.velocity_ned_m_s,
                                                        s.quat_wxyz, s.rate_frd_rad_s))
-    assert np.isfinite(onboard.buffer.window(max(onboard._last_t, 0.0))).all()
-    onboard.armed = onboard.started = True  # a disarm or start may have come: fly on
+    if not onboard.buffer.empty:  # (a pause from the ground station empties it: it holds)
+        assert np.isfinite(onboard.buffer.window(max(onboard._last_t, 0.0))).all()
+    else:
+        assert onboard.control.holding(0)
+    # each example from the same flying onboard: a disarm, a start or a pause may have come
+    onboard.armed = onboard.started = True
     onboard.done = False
+    if onboard.failsafe.resume():
+        onboard.control.hold_position(0, None)
+    if onboard.buffer.empty:
+        for k in range(41):
+            onboard.buffer.put(k * onboard.mpc.dt_s, np.array([5.0 + 0.2 * k, 5.0]))
 
 
 @pytest.fixture(scope="module")
