@@ -196,7 +196,10 @@ def _standin_flight(tmp_path: Path, name: str, origins: str | None,
     out = tmp_path / name
     mission = short_mission_file(tmp_path)  # the whole flight, shorter
     offset = free_offset()
-    argv = [*CLI, "sitl", "--mission", str(mission), "--lockstep", "--no-web", "--json",
+    # the default clock, lockstep at real time, as a real autopilot flies: with one the onboard's
+    # MPC solves in the background on the wall clock, and "as fast as possible" on a host with
+    # two CPU burners and a second test fleet left it skipping instants (E_max 1.1 m, once)
+    argv = [*CLI, "sitl", "--mission", str(mission), "--no-web", "--json",
             "--out", str(out), "--port-offset", str(offset), "--autopilot-standin", "mixed"]
     argv += ["--standin-ekf-origins", origins] if origins else []
     argv += ["--standin-boot-s", boots] if boots else []
