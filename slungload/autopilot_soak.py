@@ -48,8 +48,7 @@ def firmware_like(n_uavs: int) -> list[str]:
     return ["--standin-ekf-origins", origins, "--standin-boot-s", boots]
 
 
-def _fly(mission: str, out: Path, flavour: str, flags: list[str]) -> dict:
-    n_uavs = load_mission(mission).world.n_uavs
+def _fly(mission: str, n_uavs: int, out: Path, flavour: str, flags: list[str]) -> dict:
     offset = transport.free_port_offset(n_uavs)
     start = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "slungload.cli", "sitl", "--mission", mission,
@@ -79,7 +78,8 @@ def soak_autopilots(out_dir: Path, *, mission: str = "paper-obstacles",
                                            ("firmware-like", firmware_like(n_uavs))), 1):
             log(f"[{2 * (k - 1) + j}/{2 * len(flavours)}] {mission} through {name} {flavour} "
                 "stand-ins ...")
-            f = flights[name] = _fly(mission, out_dir / f"{flavour}-{name}", flavour, flags)
+            f = flights[name] = _fly(mission, n_uavs, out_dir / f"{flavour}-{name}", flavour,
+                                         flags)
             if f["completed"]:
                 log(f"    completed in {f['wall_s']:.0f} s: E_max {f['e_max_m']:.4f} m, "
                     f"E_mean {f['e_mean_m']:.4f} m, max tilt {f['max_tilt_deg']:.1f} deg")
