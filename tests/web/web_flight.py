@@ -245,6 +245,12 @@ def fly_and_watch(browser, run):
         obs.charts_text = page.locator(".u-legend").all_inner_texts()
         page.get_by_role("button", name="Resume").click()
         obs.resumed_state = wait_for_text(page, r"mission state: (flying)", CONTROL_S).group(1)
+        # the panel's simulation time advances (however fast this host flies it): read at
+        # once after the resume, while most of the mission is still to fly; the slider and
+        # gust clicks below can take longer on a busy host than the 18 s of wall time the
+        # rest of the flight takes at x2, and the clock stands still once the mission ends
+        obs.sim_a = sim_time_s(page)
+        obs.sim_b = wait_for_sim_time_after(page, obs.sim_a, CONTROL_S)
         _shoot(page, run, "2_flying")
 
         # turbulence: drive the slider in the page, then ask the physics
@@ -255,10 +261,6 @@ def fly_and_watch(browser, run):
         page.get_by_role("button", name="Trigger gust").click()
         obs.gust_text = wait_for_text(page, r"physics: gust \w+", CONTROL_S).group(0)
 
-
-        # the panel's simulation time advances (however fast this host flies it)
-        obs.sim_a = sim_time_s(page)
-        obs.sim_b = wait_for_sim_time_after(page, obs.sim_a, CONTROL_S)
         # the measured speed needs 0.5 s of wall time between two telemetry samples
         wait_for_text(page, r"speed \(sim s per wall s\) x[0-9.]+", CONTROL_S)
         obs.tree = scene_tree(page)
