@@ -25,8 +25,8 @@ def test_mission_state_goes_from_waiting_to_flying(flight):
 def test_simulation_time_advances_in_the_panel(flight):
     assert flight.sim_b > flight.sim_a > 0.0
     # the measured speed, whatever this host manages (lockstep: a busy host slows the flight)
-    speed = re.search(r"speed \(sim s per wall s\) x([0-9.]+)", flight.text)
-    assert speed is not None and float(speed.group(1)) > 0.0, flight.text[:800]
+    speed = re.search(r"speed \(sim s per wall s\) x([0-9.]+)", flight.flying_text)
+    assert speed is not None and float(speed.group(1)) > 0.0, flight.flying_text[:800]
 
 
 def test_canvas_shows_the_scene(flight):

@@ -171,6 +171,15 @@ def _opacity(page) -> float:
             o *= +getComputedStyle(e).opacity; return o; }""")
 
 
+def _flying_text(page):
+    """A condition: the page's text once its measured speed is above zero, else None."""
+    def flying():
+        text = page_text(page)
+        speed = re.search(r"speed \(sim s per wall s\) x([0-9.]+)", text)
+        return text if speed is not None and float(speed.group(1)) > 0.0 else None
+    return flying
+
+
 def fly_and_watch(browser, run):
     """Fly MISSION with the web view open in ``browser``; return what was seen."""
     logs = run / "logs"
@@ -217,7 +226,9 @@ def fly_and_watch(browser, run):
         obs.states.append(wait_for_text(page, r"mission state: (flying)", 300.0).group(1))
 
         # paused, the page says so, and the measured speed falls to zero (the clock stands):
-        # the slow looks at the page are taken then, while the flight waits for them
+        # the slow looks at the page are taken then, while the flight waits for them (once
+        # the clock has run: the physics logs the turbulence set below at its t > 0)
+        wait_for_sim_time_after(page, 0.0, CONTROL_S)
         page.get_by_role("button", name="Pause").click()
         obs.paused_state = wait_for_text(page, r"mission state: (paused[^\n]*)",
                                          CONTROL_S).group(1)
@@ -243,26 +254,29 @@ def fly_and_watch(browser, run):
         finally:
             page.mouse.up()
         obs.charts_text = page.locator(".u-legend").all_inner_texts()
-        page.get_by_role("button", name="Resume").click()
-        obs.resumed_state = wait_for_text(page, r"mission state: (flying)", CONTROL_S).group(1)
-        # the panel's simulation time advances (however fast this host flies it): read at
-        # once after the resume, while most of the mission is still to fly; the slider and
-        # gust clicks below can take longer on a busy host than the 18 s of wall time the
-        # rest of the flight takes at x2, and the clock stands still once the mission ends
-        obs.sim_a = sim_time_s(page)
-        obs.sim_b = wait_for_sim_time_after(page, obs.sim_a, CONTROL_S)
-        _shoot(page, run, "2_flying")
-
-        # turbulence: drive the slider in the page, then ask the physics
+        # turbulence: drive the slider in the page, then ask the physics; and a gust. Both
+        # while paused (the clock stood after the start, t > 0): a flight left to fly on
+        # ends in 18 s of wall time at x2, which these clicks can outlast on a busy host,
+        # and the view refuses disturbances once the flight is over
         obs.slider_value = click_slider(page, "Turbulence W20", 0.6)
         obs.page_w20 = float(wait_for_text(
             page, rf"physics: turbulence W20 = ({obs.slider_value:g}) m/s", CONTROL_S).group(1))
         obs.physics_w20 = _read_w20(ports.physics)
         page.get_by_role("button", name="Trigger gust").click()
         obs.gust_text = wait_for_text(page, r"physics: gust \w+", CONTROL_S).group(0)
+        page.get_by_role("button", name="Resume").click()
+        obs.resumed_state = wait_for_text(page, r"mission state: (flying)", CONTROL_S).group(1)
+        # the panel's simulation time advances (however fast this host flies it): read at
+        # once after the resume, while most of the mission is still to fly (the clock stands
+        # once the mission ends)
+        obs.sim_a = sim_time_s(page)
+        obs.sim_b = wait_for_sim_time_after(page, obs.sim_a, CONTROL_S)
+        # and the measured speed comes back from the pause's x0.00 (it needs 0.5 s of wall
+        # time between two telemetry samples); the page's text then is kept for the test
+        obs.flying_text = wait_until(_flying_text(page), CONTROL_S,
+                                     "the panel's speed never left x0.00 after the resume")
+        _shoot(page, run, "2_flying")
 
-        # the measured speed needs 0.5 s of wall time between two telemetry samples
-        wait_for_text(page, r"speed \(sim s per wall s\) x[0-9.]+", CONTROL_S)
         obs.tree = scene_tree(page)
         obs.uav_positions = [node_position(page, f"/fleet/uav{i}") for i in range(1, m + 1)]
         obs.payload_position = node_position(page, "/payload")
