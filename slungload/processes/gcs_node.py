@@ -855,8 +855,13 @@ class GroundStation:
         self._last_status = now
         if self.final_state:
             state = self.final_state
-        elif self.over or self.landing_since is not None:
+        elif self.landing_since is not None:
             state = "landing"
+        elif self.over:
+            # the mission's last instant, the fleet not landing: nothing new to say until the
+            # verdict, said (forced) once measured; "landing" here told the viewers, and the
+            # tlog replayed from them, of a landing that never was
+            return
         else:
             state = ("waiting" if not self.flying
                      else "flying" if self.return_goal_ne_m is None else "returning")
