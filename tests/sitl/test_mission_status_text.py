@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import os
 import socket
-import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from waiting import wait_until  # noqa: E402
 
 from mavlink_fleet import contract, transport  # noqa: E402
 from mavlink_fleet.events import parse_mission_status  # noqa: E402
@@ -23,19 +23,18 @@ def _viewer_hears_until(sock: socket.socket, last_state: str) -> list[str]:
     """The mission states a viewer's socket received, in order, up to ``last_state``."""
     heard: list[str] = []
     parser = mavlink.MAVLink(None)
-    deadline = time.monotonic() + WAIT_S
-    while not heard or heard[-1] != last_state:
-        assert time.monotonic() < deadline, f"no 'mission: {last_state}' (heard {heard})"
+
+    def read() -> bool:
         try:
             data = sock.recv(65536)
         except BlockingIOError:
-            time.sleep(0.01)
-            continue
-        for msg in parser.parse_buffer(data) or []:
-            if msg.get_type() == "STATUSTEXT":
-                parsed = parse_mission_status(msg.text)
-                if parsed is not None:
-                    heard.append(parsed[0])
+            return False
+        heard.extend(parsed[0] for msg in parser.parse_buffer(data) or []
+                     if msg.get_type() == "STATUSTEXT"
+                     and (parsed := parse_mission_status(msg.text)) is not None)
+        return bool(heard) and heard[-1] == last_state
+
+    wait_until(read, WAIT_S, lambda: f"no 'mission: {last_state}' (heard {heard})", poll_s=0.01)
     return heard
 
 

@@ -171,15 +171,6 @@ def _opacity(page) -> float:
             o *= +getComputedStyle(e).opacity; return o; }""")
 
 
-def _flying_text(page):
-    """A condition: the page's text once its measured speed is above zero, else None."""
-    def flying():
-        text = page_text(page)
-        speed = re.search(r"speed \(sim s per wall s\) x([0-9.]+)", text)
-        return text if speed is not None and float(speed.group(1)) > 0.0 else None
-    return flying
-
-
 def fly_and_watch(browser, run):
     """Fly MISSION with the web view open in ``browser``; return what was seen."""
     logs = run / "logs"
@@ -273,8 +264,8 @@ def fly_and_watch(browser, run):
         obs.sim_b = wait_for_sim_time_after(page, obs.sim_a, CONTROL_S)
         # and the measured speed comes back from the pause's x0.00 (it needs 0.5 s of wall
         # time between two telemetry samples); the page's text then is kept for the test
-        obs.flying_text = wait_until(_flying_text(page), CONTROL_S,
-                                     "the panel's speed never left x0.00 after the resume")
+        obs.flying_text = wait_for_text(page, r"speed \(sim s per wall s\) x(?!0\.00\b)[0-9.]+",
+                                        CONTROL_S).string
         _shoot(page, run, "2_flying")
 
         obs.tree = scene_tree(page)
